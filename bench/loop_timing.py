@@ -23,6 +23,8 @@ def main() -> None:
     p.add_argument("--record", action="store_true")
     p.add_argument("--ports", default="47101,47102")
     p.add_argument("--pin", action="store_true", help="pin the master to CPU 0 and the slave to CPU 1")
+    p.add_argument("--rt-priority", type=int, default=50,
+                   help="SCHED_FIFO priority of the daemons and, for a fair floor, of the bare loops (0: ordinary)")
     a = p.parse_args()
     mport, sport = a.ports.split(",")
     out = Path(tempfile.mkdtemp(prefix="loop_timing_"))
@@ -35,25 +37,34 @@ def main() -> None:
             cmd += ["--record", str(out / f"{role}.csv")]
         if a.pin:
             cmd += ["--cpu", "0" if role == "master" else "1"]
+        cmd += ["--rt-priority", str(a.rt_priority)]
         procs[role] = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # one bare loop at each daemon's tick phase (0 and 0.5 of the period grid, the daemons'
+    # defaults): disturbances of this machine that recur at a fixed time in the grid (a
+    # 10 ms one was seen here) then fall on a bare loop exactly as on the daemon beside it
     bare = [subprocess.Popen([sys.executable, str(ROOT / "bench/timer_floor.py"), "--rate", str(a.rate),
-                              "--seconds", str(a.seconds)], stdout=subprocess.PIPE, text=True) for _ in range(2)]
+                              "--seconds", str(a.seconds), "--phase", phase,
+                              "--rt-priority", str(a.rt_priority)], stdout=subprocess.PIPE, text=True) for phase in ("0.0", "0.5")]
     floors = [json.loads(b.communicate()[0]) for b in bare]
     for pr in procs.values():
         pr.wait()
     result = {"rate_hz": a.rate, "seconds": a.seconds, "delay_ms": a.delay_ms, "record": a.record, "pinned": a.pin,
+              "rt_priority": a.rt_priority,
               "bare": [], "daemons": {}}
     for f in floors:
         result["bare"].append({"abs_period_error_p99_us": f["abs_period_error_us"]["p99"], "missed_pct": f["missed_pct"],
                                "period_p50_us": f["period_us"]["p50"]})
     floor_p99 = sum(b["abs_period_error_p99_us"] for b in result["bare"]) / 2
     floor_missed = sum(b["missed_pct"] for b in result["bare"]) / 2
+    # bare loop 0 ticks at the master's phase, bare loop 1 at the slave's
+    same = {"master": result["bare"][0]["abs_period_error_p99_us"], "slave": result["bare"][1]["abs_period_error_p99_us"]}
     for role in procs:
         s = json.loads((out / f"{role}.json").read_text())
         total = s["ticks"] + s["missed_ticks"]
         result["daemons"][role] = {
             "abs_period_error_p99_us": s["period_jitter_us"]["p99"],
             "ratio_to_bare_p99": round(s["period_jitter_us"]["p99"] / floor_p99, 3) if floor_p99 else None,
+            "ratio_to_same_phase_bare_p99": round(s["period_jitter_us"]["p99"] / same[role], 3) if same[role] else None,
             "missed_pct": round(100.0 * s["missed_ticks"] / max(1, total), 3),
             "missed_pct_above_bare": round(100.0 * s["missed_ticks"] / max(1, total) - floor_missed, 3),
             "clock_rate_hz": round(total / s["elapsed_s"], 2),

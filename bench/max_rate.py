@@ -17,12 +17,14 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--rates", default="1600,2400,3200,4000,5000")
     p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--rt-priority", type=int, default=50, help="daemons' and bare loops' SCHED_FIFO priority (0: off)")
     a = p.parse_args()
     rows = []
     best = None
     for rate in (float(r) for r in a.rates.split(",")):
         out = subprocess.run([sys.executable, str(ROOT / "bench/loop_timing.py"), "--rate", str(rate),
-                              "--seconds", str(a.seconds), "--record"], capture_output=True, text=True, check=True)
+                              "--seconds", str(a.seconds), "--record",
+                              "--rt-priority", str(a.rt_priority)], capture_output=True, text=True, check=True)
         r = json.loads(out.stdout)
         worst_above = max(d["missed_pct_above_bare"] for d in r["daemons"].values())
         worst_clock = max(abs(d["clock_error_pct"]) for d in r["daemons"].values())

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common.histogram import Histogram  # noqa: E402
 
 
-async def run(rate: float, seconds: float, mode: str) -> dict:
+async def run(rate: float, seconds: float, mode: str, phase: float = 0.0) -> dict:
     period = 1.0 / rate
     hist = Histogram(1e-6, 0.1)
     jit = Histogram(1e-6, 0.1)
@@ -37,7 +37,7 @@ async def run(rate: float, seconds: float, mode: str) -> dict:
 
     if mode == "timerfd":
         from common.timerfd import PeriodicTimer
-        timer = PeriodicTimer(period)
+        timer = PeriodicTimer(period, phase)
 
         def on_read():
             nonlocal missed
@@ -72,13 +72,18 @@ def main() -> None:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--mode", choices=("timerfd", "sleep"), default="timerfd")
     p.add_argument("--pm-qos", action="store_true", help="hold /dev/cpu_dma_latency at 0 as the daemons do")
+    p.add_argument("--phase", type=float, default=0.0, help="timerfd grid phase, fraction of a period")
+    p.add_argument("--rt-priority", type=int, default=0, help="run under SCHED_FIFO at this priority, as the daemons do")
     a = p.parse_args()
+    if a.rt_priority:
+        import os
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
     if a.pm_qos:
         import os
         fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
         os.write(fd, (0).to_bytes(4, sys.byteorder))
     import uvloop
-    print(json.dumps(uvloop.run(run(a.rate, a.seconds, a.mode))))
+    print(json.dumps(uvloop.run(run(a.rate, a.seconds, a.mode, a.phase))))
 
 
 if __name__ == "__main__":

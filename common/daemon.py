@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import errno
+import gc
 import ipaddress
 import json
 import logging
@@ -36,6 +37,10 @@ from .settings import MAX_DELAY_MS, Scenario, SideConfig, load_scenario, load_si
 from .teleop import command
 
 DEFAULT_PORTS = {"master": 47001, "slave": 47002}
+# On one host the two loops tick half a period apart: neither ever waits for the other's
+# tick, each peer's datagram is handled between our ticks, and a state the master sends
+# is used by the slave half a period later (its errors reach the master a period after).
+DEFAULT_PHASE = {"master": 0.0, "slave": 0.5}
 
 
 class DaemonError(Exception):
@@ -63,6 +68,8 @@ class NetSettings:
     insecure: bool = False
     pm_qos: bool = True
     cpu: int | None = None
+    rt_priority: int = 50                  # SCHED_FIFO priority of the loop where allowed; 0: ordinary scheduling
+    tick_phase: float = 0.0                # where in the period grid of CLOCK_MONOTONIC the ticks fall, 0..1
 
 
 def is_loopback(host: str) -> bool:
@@ -132,6 +139,8 @@ def read_net(sec: Section | None, role: str, path: str) -> NetSettings:
         insecure=sec.boolean("insecure", False),
         pm_qos=sec.boolean("pm_qos", True),
         cpu=sec.number("cpu", None, integer=True, minimum=0, maximum=4095),
+        rt_priority=int(sec.number("rt_priority", 50, integer=True, minimum=0, maximum=99)),
+        tick_phase=sec.number("tick_phase", DEFAULT_PHASE[role], nonneg=True, maximum=0.999),
     )
     sec.done()
     return net
@@ -222,6 +231,8 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--max-age-ms", type=float, help="drop data older than this (0: no age check)")
     p.add_argument("--key-file", help="pre-shared key, hex, in a file only its owner can read (chmod 600)")
     p.add_argument("--cpu", type=int, help="pin this daemon to one CPU (e.g. master 0, slave 1)")
+    p.add_argument("--rt-priority", type=int,
+                   help="SCHED_FIFO priority 1-99 of the control loop where allowed (default 50); 0: ordinary scheduling")
     p.add_argument("--insecure", action="store_true", default=None,
                    help="allow a non-loopback address without a key (datagrams unauthenticated)")
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
@@ -281,6 +292,10 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
         if args.cpu < 0 or args.cpu not in os.sched_getaffinity(0):
             raise ConfigError("command line", "--cpu", f"CPU {args.cpu} is not available to this process")
         changes["cpu"] = args.cpu
+    if args.rt_priority is not None:
+        if not 0 <= args.rt_priority <= 99:
+            raise ConfigError("command line", "--rt-priority", f"must be within 0..99, got {args.rt_priority}")
+        changes["rt_priority"] = args.rt_priority
     if changes:
         net = NetSettings(**{**net.__dict__, **changes})
     if args.rate_hz is not None:
@@ -373,6 +388,7 @@ class Daemon:
         self._logged_transitions = 0
         self._qos_fd: int | None = None
         self.qos_held = False
+        self.rt_held = 0
         self._kernel_drops: int | None = None
         self.link_ups = 0
         self.link_downs = 0
@@ -581,6 +597,8 @@ class Daemon:
             loop.add_signal_handler(sig, self.stop, "signal_" + signal.Signals(sig).name)
         if self.net.pm_qos:
             self._hold_cpu_latency()
+        if self.net.rt_priority:
+            self._realtime_scheduling(self.net.rt_priority)
         if self.net.cpu is not None:
             try:
                 os.sched_setaffinity(0, {self.net.cpu})
@@ -591,10 +609,15 @@ class Daemon:
         self._next_status = self.t_start + 1.0
         self.log.info("%s up: listening on %s:%d, peer %s:%d, %.0f Hz, delay %.0f ms, timer %s",
                       self.name, host, port, *self.net.peer, self.cfg.rate_hz, self.net.delay_ms, self.net.timer)
+        # Everything built so far (config, model, the simulated operator's script table:
+        # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
+        # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.
+        gc.collect()
+        gc.freeze()
         ticker = None
         if self.net.timer == "timerfd":
             from .timerfd import PeriodicTimer
-            self.timer = PeriodicTimer(self.period)
+            self.timer = PeriodicTimer(self.period, self.net.tick_phase)
             loop.add_reader(self.timer.fd, self.on_timer)
         else:
             ticker = asyncio.ensure_future(self._sleep_loop())
@@ -625,6 +648,25 @@ class Daemon:
         self._qos_fd = fd
         self.qos_held = True
         self.log.info("holding /dev/cpu_dma_latency at 0 us while running")
+
+    def _realtime_scheduling(self, priority: int) -> None:
+        """Run the loop under SCHED_FIFO, as real-time control loops do (ros2_control, cyclictest).
+
+        A ready real-time task preempts every ordinary one, so another process on the
+        same CPU no longer delays a tick (docs/performance.md has the measurement).  The
+        kernel's RT throttling (sched_rt_runtime_us) keeps 5 % of each CPU for ordinary
+        tasks whatever happens.  SCHED_RESET_ON_FORK: children (the trace writer) are
+        ordinary processes.  Needs CAP_SYS_NICE (root); otherwise ordinary scheduling.
+        """
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            self.log.info("real-time scheduling not available (%s); ordinary scheduling",
+                          getattr(exc, "strerror", None) or exc)
+            return
+        self.rt_held = priority
+        self.log.info("control loop under SCHED_FIFO, priority %d", priority)
 
     async def _sleep_loop(self) -> None:
         nxt = time.monotonic()
@@ -718,6 +760,8 @@ class Daemon:
             "socket_rcvbuf_bytes": getattr(self, "rcvbuf", None),
             "rx_dropped_by_kernel": self._kernel_drops,
             "cpu_latency_qos": self.qos_held,
+            "rt_priority": self.rt_held,
+            "gc_frozen_objects": gc.get_freeze_count(),
             "listen": f"{self.net.listen[0]}:{self.net.listen[1]}", "peer": f"{self.net.peer[0]}:{self.net.peer[1]}",
             "pid": os.getpid(), "exception": self.exception,
             **getattr(self.role, "extra_summary", lambda: {})(),

@@ -13,10 +13,12 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import time
 
 CLOCK_MONOTONIC = 1
 TFD_NONBLOCK = 0o4000
 TFD_CLOEXEC = 0o2000000
+TFD_TIMER_ABSTIME = 1
 
 
 class _Timespec(ctypes.Structure):
@@ -47,11 +49,19 @@ def _lib():
 
 
 class PeriodicTimer:
-    """A non-blocking timerfd firing every ``period_s``; ``read()`` returns expirations since the last read."""
+    """A non-blocking timerfd firing every ``period_s``; ``read()`` returns expirations since the last read.
 
-    def __init__(self, period_s: float) -> None:
+    The expirations fall on a fixed grid of CLOCK_MONOTONIC: at k * period + phase * period
+    (``phase`` in [0, 1)).  Two loops on one host with the same period and different phases
+    never fire together, whenever each was started (common.daemon uses it to put the
+    slave's ticks half a period after the master's).
+    """
+
+    def __init__(self, period_s: float, phase: float = 0.0) -> None:
         if not period_s > 0:
             raise ValueError("period must be positive")
+        if not 0.0 <= phase < 1.0:
+            raise ValueError("phase must be within [0, 1)")
         lib = _lib()
         fd = lib.timerfd_create(CLOCK_MONOTONIC, TFD_NONBLOCK | TFD_CLOEXEC)
         if fd < 0:
@@ -59,9 +69,14 @@ class PeriodicTimer:
             raise OSError(err, f"timerfd_create: {os.strerror(err)}")
         self.fd = fd
         ns = int(round(period_s * 1e9))
+        offset = int(round(phase * ns))
+        # the first expiry on the grid at least one period ahead (the grid is absolute)
+        first = ((time.clock_gettime_ns(time.CLOCK_MONOTONIC) - offset) // ns + 2) * ns + offset
+        self.period_ns = ns
+        self.first_ns = first
         spec = _Itimerspec(_Timespec(ns // 1_000_000_000, ns % 1_000_000_000),
-                           _Timespec(ns // 1_000_000_000, ns % 1_000_000_000))
-        if lib.timerfd_settime(fd, 0, ctypes.byref(spec), None) != 0:
+                           _Timespec(first // 1_000_000_000, first % 1_000_000_000))
+        if lib.timerfd_settime(fd, TFD_TIMER_ABSTIME, ctypes.byref(spec), None) != 0:
             err = ctypes.get_errno()
             os.close(fd)
             raise OSError(err, f"timerfd_settime: {os.strerror(err)}")

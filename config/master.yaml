@@ -35,6 +35,8 @@ network:
   hello_interval_ms: 100      # HELLO period while the link is not up
   timer: timerfd              # timerfd (kernel periodic timer) | sleep (asyncio.sleep, ms resolution)
   pm_qos: true                # hold /dev/cpu_dma_latency at 0 while running (root): CPUs stay out of deep idle
+  rt_priority: 50             # SCHED_FIFO priority of the loop where allowed (root/CAP_SYS_NICE); 0: ordinary
+  tick_phase: 0.0             # ticks at (k + phase) periods of CLOCK_MONOTONIC: master 0.0, slave 0.5 (never together)
   # key_file: /etc/teleop/key.hex   # pre-shared key (hex, chmod 600); required off loopback unless insecure
   # insecure: false           # allow a non-loopback listen address without a key
   # max_age_ms: 550           # drop data older than this; default: delay_ms + jitter_ms + 50; 0: off

@@ -1,0 +1,95 @@
+"""Trace recording off the control loop: the writer process, its failure modes, crash survival."""
+
+import math
+import os
+import signal
+import time
+
+import pytest
+
+from common.recorder import TraceRecorder
+from daemons import free_udp_port, read_csv, start
+
+COLUMNS = ("t", "x", "n", "flag")
+FORMATS = ("%.6f", "%.7g", "%d", "%d")
+
+
+def _rows(n):
+    return [(i / 1600.0, math.sin(i) * 1e-3 if i % 97 else math.nan, i - 500, i % 2) for i in range(n)]
+
+
+def test_offloaded_trace_is_byte_identical_to_formatting_in_the_loop(tmp_path):
+    for offload in (True, False):
+        r = TraceRecorder(str(tmp_path / f"{offload}.csv"), COLUMNS, FORMATS, offload=offload)
+        assert r.offloaded is offload
+        for row in _rows(5000):
+            r.add(row, row[0])
+        r.close()
+    a, b = (tmp_path / "True.csv").read_bytes(), (tmp_path / "False.csv").read_bytes()
+    assert a == b
+    lines = a.decode().splitlines()
+    assert lines[0] == "t,x,n,flag" and len(lines) == 5001
+    assert lines[1] == "0.000000,nan,-500,0" and lines[-1].endswith(",4499,1")
+
+
+def test_a_dead_writer_is_counted_and_the_loop_goes_on(tmp_path):
+    r = TraceRecorder(str(tmp_path / "t.csv"), COLUMNS, FORMATS, batch_s=0.01)
+    rows = _rows(4000)
+    for row in rows[:1000]:
+        r.add(row, row[0])
+    time.sleep(1.0)  # the writer drains what was flushed so far
+    r._writer.kill()
+    r._writer.wait()
+    for row in rows[1000:]:
+        r.add(row, row[0])  # must not raise
+    assert r.dropped > 0
+    r.close()
+    header, got = read_csv(tmp_path / "t.csv")
+    assert header == list(COLUMNS)
+    assert 0 < len(got) < 4000 and all(len(g) == 4 for g in got)
+
+
+def test_a_stalled_writer_costs_rows_not_time_and_the_stream_stays_aligned(tmp_path):
+    r = TraceRecorder(str(tmp_path / "t.csv"), COLUMNS, FORMATS, batch_s=0.0, max_pending=64 << 10)
+    os.kill(r._writer.pid, signal.SIGSTOP)
+    try:
+        worst = 0.0
+        for i in range(60000):  # ~2 MB of rows into a 1 MB pipe and a 64 kB allowance
+            t0 = time.perf_counter()
+            r.add((i / 1600.0, 0.5, i, 1), i / 1600.0)
+            worst = max(worst, time.perf_counter() - t0)
+    finally:
+        os.kill(r._writer.pid, signal.SIGCONT)
+    assert r.dropped > 0
+    assert worst < 0.05  # never blocked on the pipe (a blocked write would wait for SIGCONT forever)
+    r.close()
+    _, got = read_csv(tmp_path / "t.csv")
+    assert len(got) == 60000 - r.dropped
+    n = [g[2] for g in got]
+    assert all(b > a for a, b in zip(n, n[1:]))  # whole rows only, in order: no row torn by the drops
+    assert all(g[1] == 0.5 and g[3] == 1 and g[0] == pytest.approx(g[2] / 1600.0, abs=1e-6) for g in got)
+
+
+def test_the_trace_survives_sigkill_of_the_daemon(tmp_path):
+    mport, sport = free_udp_port(), free_udp_port()
+    s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml")
+    time.sleep(2.5)
+    t_kill = time.monotonic()
+    s.send_signal(signal.SIGKILL)
+    s.wait(5)
+    # the writer, orphaned, reads EOF, writes what it has and exits
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        text = (tmp_path / "slave.csv").read_text()
+        if text.endswith("\n") and len(text.splitlines()) > 100:
+            break
+        time.sleep(0.1)
+    time.sleep(0.3)
+    header, rows = read_csv(tmp_path / "slave.csv")
+    assert all(len(r) == len(header) for r in rows)
+    t = [r[0] for r in rows]
+    assert len(rows) > 1000
+    # the slave's clock is this host's CLOCK_MONOTONIC: at most one batch (50 ms) plus the
+    # kill's own latency is missing at the end
+    assert t_kill - 0.25 < t[-1] <= t_kill
+    assert all(b > a for a, b in zip(t, t[1:]))
