@@ -103,26 +103,10 @@ static int get3(PyObject *seq, double *out) {
     return 0;
 }
 
-/* integrate(params: bytes, q: list, qd: list, n: int, h: float, tau: tuple, ext: tuple)
- *   -> (mask, at_stop, e1, e2, e3); q and qd are updated in place */
-static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
-    (void)self;
-    if (nargs != 7 || !PyBytes_Check(args[0]) || !PyList_Check(args[1]) || !PyList_Check(args[2])
-        || PyList_GET_SIZE(args[1]) != 3 || PyList_GET_SIZE(args[2]) != 3 || !PyTuple_Check(args[5])
-        || !PyTuple_Check(args[6]) || PyTuple_GET_SIZE(args[5]) != 3 || PyTuple_GET_SIZE(args[6]) != 3) {
-        PyErr_SetString(PyExc_TypeError, "integrate(params, q, qd, n, h, tau, ext)");
-        return NULL;
-    }
-    if (PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)(sizeof(double) * (HEAD_LEN + OBST_LEN * MAX_OBST))) {
-        PyErr_SetString(PyExc_ValueError, "bad parameter buffer");
-        return NULL;
-    }
-    const double *P = (const double *)PyBytes_AS_STRING(args[0]);
-    double q[3], qd[3], tau[3], ext[3];
-    if (get3(args[1], q) || get3(args[2], qd) || get3(args[5], tau) || get3(args[6], ext)) return NULL;
-    long n = PyLong_AsLong(args[3]);
-    double h = PyFloat_AsDouble(args[4]);
-    if (PyErr_Occurred()) return NULL;
+/* n semi-implicit Euler steps of the plant, in place on q and qd; returns the obstacle
+ * mask of the last step, *at_stop and the environment torque e of the last step */
+static int steps(const double *P, double *q, double *qd, long n, double h, const double *tau,
+                 const double *ext, int *at_stop_out, double *e) {
     const double *k = P;
     double k0 = k[0], k1 = k[1], k2 = k[2], k3 = k[3], k4 = k[4], k5 = k[5], k6 = k[6], k7 = k[7], k8 = k[8], k9 = k[9];
     const double *visc = P + 10, *coul = P + 13;
@@ -133,7 +117,7 @@ static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nar
     int n_obst = (int)P[26];
     double hk4 = 0.5 * k3;
     int at_stop = 0, mask = 0;
-    double e[3] = {ext[0], ext[1], ext[2]};
+    e[0] = ext[0]; e[1] = ext[1]; e[2] = ext[2];
     for (long step = 0; step < n; step++) {
         e[0] = ext[0]; e[1] = ext[1]; e[2] = ext[2];
         if (n_obst) mask = obstacles(P, n_obst, q, qd, e);
@@ -176,13 +160,48 @@ static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nar
         else
             at_stop = 0;
     }
+    *at_stop_out = at_stop;
+    return mask;
+}
+
+/* integrate(params: bytes, q: list, qd: list, n: int, h: float, tau: tuple, ext: tuple,
+ *           t: float, quantum: float)
+ *   -> (t_after, mask, at_stop, e1, e2, e3, m1, m2, m3)
+ * q and qd are updated in place; t_after is t plus n times h, added one step at a time as
+ * the Python step does; m is q read through encoders of resolution ``quantum`` (0: exact),
+ * rounded half to even as Python's round(). */
+static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 9 || !PyBytes_Check(args[0]) || !PyList_Check(args[1]) || !PyList_Check(args[2])
+        || PyList_GET_SIZE(args[1]) != 3 || PyList_GET_SIZE(args[2]) != 3 || !PyTuple_Check(args[5])
+        || !PyTuple_Check(args[6]) || PyTuple_GET_SIZE(args[5]) != 3 || PyTuple_GET_SIZE(args[6]) != 3) {
+        PyErr_SetString(PyExc_TypeError, "integrate(params, q, qd, n, h, tau, ext, t, quantum)");
+        return NULL;
+    }
+    if (PyBytes_GET_SIZE(args[0]) != (Py_ssize_t)(sizeof(double) * (HEAD_LEN + OBST_LEN * MAX_OBST))) {
+        PyErr_SetString(PyExc_ValueError, "bad parameter buffer");
+        return NULL;
+    }
+    const double *P = (const double *)PyBytes_AS_STRING(args[0]);
+    double q[3], qd[3], tau[3], ext[3], e[3];
+    if (get3(args[1], q) || get3(args[2], qd) || get3(args[5], tau) || get3(args[6], ext)) return NULL;
+    long n = PyLong_AsLong(args[3]);
+    double h = PyFloat_AsDouble(args[4]);
+    double t = PyFloat_AsDouble(args[7]);
+    double quantum = PyFloat_AsDouble(args[8]);
+    if (PyErr_Occurred()) return NULL;
+    int at_stop = 0;
+    int mask = steps(P, q, qd, n, h, tau, ext, &at_stop, e);
+    for (long i = 0; i < n; i++) t += h;
     for (int i = 0; i < 3; i++) {
         PyObject *a = PyFloat_FromDouble(q[i]), *b = PyFloat_FromDouble(qd[i]);
         if (!a || !b) { Py_XDECREF(a); Py_XDECREF(b); return NULL; }
         PyList_SetItem(args[1], i, a);
         PyList_SetItem(args[2], i, b);
     }
-    return Py_BuildValue("(iiddd)", mask, at_stop, e[0], e[1], e[2]);
+    double m[3];
+    for (int i = 0; i < 3; i++) m[i] = quantum > 0.0 ? rint(q[i] / quantum) * quantum : q[i];
+    return Py_BuildValue("(diiddd(ddd))", t, mask, at_stop, e[0], e[1], e[2], m[0], m[1], m[2]);
 }
 
 static PyMethodDef methods[] = {

@@ -21,6 +21,7 @@ What makes it behave like the device rather than echo commands:
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -182,14 +183,20 @@ class Operator:
         self.motion = motion
         self.hand = hand
         self._k = plant_params.k
+        k = self._k
+        self._consts = (*hand.stiffness, *hand.damping, hand.gravity_support, k[7], k[8], k[9])
         # When the duration is known the script's samples are computed up front,
-        # vectorised, instead of evaluating the motion at every tick.
+        # vectorised, instead of evaluating the motion at every tick: a flat float64
+        # array (q1 q2 q3 qd1 qd2 qd3 per sample), which the garbage collector never walks.
         self.resample_s = resample_s
-        self._table: list | None = None
+        self._table: array | None = None
+        self._samples = 0
         if duration_s is not None:
+            import numpy as np
             n = int(duration_s / resample_s) + 2
-            qs, qds = motion.evaluate_many([i * resample_s for i in range(n)])
-            self._table = list(zip(qs.tolist(), qds.tolist()))
+            qs, qds = motion.evaluate_many(np.arange(n, dtype=float) * resample_s)
+            self._table = array("d", np.hstack((qs, qds)).tobytes())
+            self._samples = n
         self._t_ref = -math.inf
         self._held: Vec3 = (0.0, 0.0, 0.0)
 
@@ -201,25 +208,23 @@ class Operator:
         if 0.0 <= t - self._t_ref < self.resample_s - 1e-12:
             return self._held
         i = int(t / self.resample_s + 1e-9)
-        table = self._table
-        if table is not None and 0 <= i < len(table):
-            self._t_ref = t
-            (r1, r2, r3), (rd1, rd2, rd3) = table[i]
+        tab = self._table
+        self._t_ref = t
+        if tab is not None and 0 <= i < self._samples:
+            j = 6 * i
+            r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
             dt = t - i * self.resample_s
         else:
             (r1, r2, r3), (rd1, rd2, rd3), _ = self.motion.evaluate(t)
-            self._t_ref = t
             dt = 0.0
-        K, B = self.hand.stiffness, self.hand.damping
-        k = self._k
-        s = self.hand.gravity_support
+        K1, K2, K3, B1, B2, B3, s, k8, k9, k10 = self._consts
         q2 = q[1]
         # the hand carries the stylus's weight: N(q) of the plant (n1 = 0)
-        g2 = k[7] * math.cos(q2) + k[9] * (q2 - HALF_PI)
-        g3 = k[8] * math.sin(q[2])
-        self._held = (K[0] * (r1 + rd1 * dt - q[0]) + B[0] * (rd1 - qd[0]),
-                      K[1] * (r2 + rd2 * dt - q2) + B[1] * (rd2 - qd[1]) + s * g2,
-                      K[2] * (r3 + rd3 * dt - q[2]) + B[2] * (rd3 - qd[2]) + s * g3)
+        g2 = k8 * math.cos(q2) + k10 * (q2 - HALF_PI)
+        g3 = k9 * math.sin(q[2])
+        self._held = (K1 * (r1 + rd1 * dt - q[0]) + B1 * (rd1 - qd[0]),
+                      K2 * (r2 + rd2 * dt - q2) + B2 * (rd2 - qd[1]) + s * g2,
+                      K3 * (r3 + rd3 * dt - q[2]) + B3 * (rd3 - qd[2]) + s * g3)
         return self._held
 
 
@@ -310,6 +315,7 @@ class SimulatedOmni(Device):
         self.t_origin = float(t0)
         """The environment's clock runs from here (a scenario's time zero)."""
         self.substeps = int(substeps)
+        self._hand = environment if type(environment) is Operator else None
         self._compiled = _compiled_params(self)
         self.kernel = "compiled" if self._compiled is not None else "python"
         """Which physics step runs: the C one of common/_plant.c when it was built, else Python."""
@@ -333,35 +339,39 @@ class SimulatedOmni(Device):
             else:
                 self._integrate(n)
 
-    def _integrate_compiled(self, n: int) -> None:
-        """``_integrate`` in C (common/_plant.c): same steps, same arithmetic, same clock."""
+    def _integrate_compiled(self, n: int) -> Vec3:
+        """``_integrate`` in C (common/_plant.c): same steps, same arithmetic, same clock.
+
+        Returns the encoders' reading after the steps (``n`` may be 0: the reading only).
+        """
         params = self._compiled
-        env = self.environment
-        h = self.h
-        tau = self._tau
-        t = self.t
-        if type(env) is Operator:
+        if n <= 0:
+            return _plant.integrate(params, self.q, self.qd, 0, self.h, self._tau, _ZERO, self.t, self.quantum)[6]
+        hand = self._hand
+        if hand is not None:
             # the hand is sampled once per control tick, exactly as in the Python step
-            done = 0
-            while done < n:
-                chunk = min(self.substeps, n - done)
-                ext = env.torque(t - self.t_origin, self.q, self.qd)
-                stop = _plant.integrate(params, self.q, self.qd, chunk, h, tau, ext)[1]
-                self.at_stop = bool(stop)
-                for _ in range(chunk):
-                    t += h
-                done += chunk
+            substeps = self.substeps
+            while True:
+                chunk = n if n < substeps else substeps
+                ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
+                out = _plant.integrate(params, self.q, self.qd, chunk, self.h, self._tau, ext, self.t, self.quantum)
+                self.t = out[0]
+                n -= chunk
+                if n <= 0:
+                    break
             self.env_torque = ext
-        else:
-            mask, stop, e1, e2, e3 = _plant.integrate(params, self.q, self.qd, n, h, tau, _ZERO)
-            self.at_stop = bool(stop)
-            for _ in range(n):
-                t += h
-            if env is not None:
-                self.env_torque = (e1, e2, e3)
-                self.contact_mask = env.contact_mask = mask
-                self.in_contact = env.in_contact = mask != 0
+            self.at_stop = out[2] != 0
+            return out[6]
+        t, mask, stop, e1, e2, e3, meas = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, _ZERO,
+                                                           self.t, self.quantum)
         self.t = t
+        self.at_stop = stop != 0
+        env = self.environment
+        if env is not None:
+            self.env_torque = (e1, e2, e3)
+            self.contact_mask = env.contact_mask = mask
+            self.in_contact = env.in_contact = mask != 0
+        return meas
 
     def _integrate(self, n: int) -> None:
         # n semi-implicit Euler steps.  M, C q' + N and the 3x3 solve are written
@@ -439,14 +449,18 @@ class SimulatedOmni(Device):
 
     # -- hot path ----------------------------------------------------------------
     def read(self, now: float) -> JointReading:
-        self.advance(now)
+        status = Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE
+        n = int((now - self.t) / self.h + 1e-6)
+        if self._compiled is not None:
+            return JointReading(now, self._integrate_compiled(n), status)
+        if n > 0:
+            self._integrate(n)
         qz = self.quantum
         q = self.q
         if qz > 0.0:
             meas = (round(q[0] / qz) * qz, round(q[1] / qz) * qz, round(q[2] / qz) * qz)
         else:
             meas = (q[0], q[1], q[2])
-        status = Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE
         return JointReading(now, meas, status)
 
     def write(self, tau: Vec3, now: float) -> Status:
