@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test demo study bench clean
 
-$(STAMP): pyproject.toml setup.py common/_plant.c
+$(STAMP): pyproject.toml setup.py common/_plant.c common/_ctc.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'

@@ -204,7 +204,42 @@ static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nar
     return Py_BuildValue("(diiddd(ddd))", t, mask, at_stop, e[0], e[1], e[2], m[0], m[1], m[2]);
 }
 
+/* hand_torque(spec: bytes, table: buffer of float64, j: int, dt: float, q: list, qd: list) -> (e1, e2, e3)
+ * Operator.torque of common/sim.py once its sample is found: table[j:j+6] = (r, r'), spec =
+ * (K1..K3, B1..B3, gravity_support, k8, k9, k10), same arithmetic in the same order. */
+static PyObject *hand_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 6 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != 10 * (Py_ssize_t)sizeof(double)
+        || !(PyList_Check(args[4]) || PyTuple_Check(args[4])) || !(PyList_Check(args[5]) || PyTuple_Check(args[5]))
+        || PySequence_Fast_GET_SIZE(args[4]) != 3 || PySequence_Fast_GET_SIZE(args[5]) != 3) {
+        PyErr_SetString(PyExc_TypeError, "hand_torque(spec, table, j, dt, q, qd): q, qd lists or tuples of 3");
+        return NULL;
+    }
+    const double *c = (const double *)PyBytes_AS_STRING(args[0]);
+    Py_ssize_t j = PyLong_AsSsize_t(args[2]);
+    double dt = PyFloat_AsDouble(args[3]);
+    double q[3], qd[3];
+    if (PyErr_Occurred() || get3(args[4], q) || get3(args[5], qd)) return NULL;
+    Py_buffer view;
+    if (PyObject_GetBuffer(args[1], &view, PyBUF_SIMPLE) < 0) return NULL;
+    if (j < 0 || (j + 6) * (Py_ssize_t)sizeof(double) > view.len) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_IndexError, "sample outside the table");
+        return NULL;
+    }
+    const double *r = (const double *)view.buf + j;
+    double r1 = r[0], r2 = r[1], r3 = r[2], rd1 = r[3], rd2 = r[4], rd3 = r[5];
+    PyBuffer_Release(&view);
+    double K1 = c[0], K2 = c[1], K3 = c[2], B1 = c[3], B2 = c[4], B3 = c[5], s = c[6];
+    double g2 = c[7] * cos(q[1]) + c[9] * (q[1] - HALF_PI);
+    double g3 = c[8] * sin(q[2]);
+    return Py_BuildValue("(ddd)", K1 * (r1 + rd1 * dt - q[0]) + B1 * (rd1 - qd[0]),
+                         K2 * (r2 + rd2 * dt - q[1]) + B2 * (rd2 - qd[1]) + s * g2,
+                         K3 * (r3 + rd3 * dt - q[2]) + B3 * (rd3 - qd[2]) + s * g3);
+}
+
 static PyMethodDef methods[] = {
+    {"hand_torque", (PyCFunction)(void (*)(void))hand_torque, METH_FASTCALL, "the simulated hand's torque"},
     {"integrate", (PyCFunction)(void (*)(void))integrate, METH_FASTCALL, "n physics steps in place"},
     {NULL, NULL, 0, NULL},
 };

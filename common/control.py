@@ -9,10 +9,19 @@ units; the laws hold no clock and no I/O.
 from __future__ import annotations
 
 import math
+import os
+import struct
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 from .dynamics import PhantomOmni, mass_and_bias
+
+try:  # the optional compiled kernel (common/_ctc.c): the arithmetic of computed_torque_pd below
+    from ._ctc import computed_torque_pd as _compiled_ctc
+except ImportError:  # pragma: no cover - machines without a C compiler at install time
+    _compiled_ctc = None
+if os.environ.get("TELEOP_PURE_PYTHON"):
+    _compiled_ctc = None
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -80,6 +89,40 @@ def pd_acceleration(gains: Gains, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
             qdd_ff[2] + kd[2] * ed[2] + kp[2] * e[2])
 
 
+def computed_torque_pd(k: Sequence[float], printed: bool, q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3,
+                       kp: Vec3, kd: Vec3) -> Vec3:
+    """Eq 13 with the u of eq 16: M(q) (q''_ff + Kd e' + Kp e) + C(q, q') q' + N(q).
+
+    The reference for the compiled kernel, which has the same arithmetic in the same
+    order (tests/test_control.py holds the two equal).
+    """
+    u1 = qdd_ff[0] + kd[0] * ed[0] + kp[0] * e[0]
+    u2 = qdd_ff[1] + kd[1] * ed[1] + kp[1] * e[1]
+    u3 = qdd_ff[2] + kd[2] * ed[2] + kp[2] * e[2]
+    m11, m12, m13, m22, m23, m33, h1, h2, h3 = mass_and_bias(k, q[1], q[2], qd[0], qd[1], qd[2], printed)
+    return (m11 * u1 + m12 * u2 + m13 * u3 + h1,
+            m12 * u1 + m22 * u2 + m23 * u3 + h2,
+            m13 * u1 + m23 * u2 + m33 * u3 + h3)
+
+
+class _TorqueKernel:
+    """``computed_torque_pd`` bound to one model and one set of gains, compiled where built."""
+
+    __slots__ = ("compiled", "_k", "_kbuf", "_printed", "_kp", "_kd")
+
+    def __init__(self, model: PhantomOmni, gains: Gains) -> None:
+        self._k = model.params.k
+        self._kbuf = struct.pack("10d", *self._k)
+        self._printed = model.coriolis_form == "printed"
+        self._kp, self._kd = gains.kp, gains.kd
+        self.compiled = _compiled_ctc is not None
+
+    def __call__(self, q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
+        if self.compiled:
+            return _compiled_ctc(self._kbuf, self._printed, q, qd, qdd_ff, e, ed, self._kp, self._kd)
+        return computed_torque_pd(self._k, self._printed, q, qd, qdd_ff, e, ed, self._kp, self._kd)
+
+
 class CTCController:
     """Position controller of Section 3: track (q_d, q_d', q_d'') on one robot."""
 
@@ -110,13 +153,13 @@ class SlaveLaw:
     def __init__(self, model: PhantomOmni, gains: Gains) -> None:
         self.model = model
         self.gains = gains
+        self._torque = _TorqueKernel(model, gains)
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd: Vec3, qs: Vec3, qsd: Vec3, qsdd: Vec3) -> SlaveOutput:
         e = (qm[0] - qs[0], qm[1] - qs[1], qm[2] - qs[2])
         ed = (qmd[0] - qsd[0], qmd[1] - qsd[1], qmd[2] - qsd[2])
         edd = (qmdd[0] - qsdd[0], qmdd[1] - qsdd[1], qmdd[2] - qsdd[2])
-        tau = computed_torque(self.model, qs, qsd, pd_acceleration(self.gains, qmdd, e, ed))
-        return SlaveOutput(tau, e, ed, edd)
+        return SlaveOutput(self._torque(qs, qsd, qmdd, e, ed), e, ed, edd)
 
 
 class MasterOutput(NamedTuple):
@@ -154,6 +197,7 @@ class MasterLaw:
         self.thresholds = thresholds
         self.slave_accel = slave_accel
         self._reconstruct = slave_accel == "reconstructed"
+        self._torque = _TorqueKernel(model, gains)
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd_answered: Vec3,
                 es: Vec3, esd: Vec3, esdd: Vec3) -> MasterOutput:
@@ -167,7 +211,7 @@ class MasterLaw:
             qsdd = (qmdd_answered[0] - esdd[0], qmdd_answered[1] - esdd[1], qmdd_answered[2] - esdd[2])
         else:
             qsdd = ZERO3
-        full = computed_torque(self.model, qm, qmd, pd_acceleration(self.gains, qsdd, em, emd))
+        full = self._torque(qm, qmd, qsdd, em, emd)
         tau = (full[0] if active[0] else 0.0,
                full[1] if active[1] else 0.0,
                full[2] if active[2] else 0.0)

@@ -18,8 +18,36 @@ constant-acceleration ramp).
 from __future__ import annotations
 
 import math
+import os
+
+try:  # the optional compiled correction step (common/_ctc.c): the arithmetic of _correct below
+    from ._ctc import tracking_step as _compiled_step
+except ImportError:  # pragma: no cover - machines without a C compiler at install time
+    _compiled_step = None
+if os.environ.get("TELEOP_PURE_PYTHON"):
+    _compiled_step = None
 
 Vec3 = tuple[float, float, float]
+
+
+def _correct(x: list[float], v: list[float], a: list[float], q, dt: float,
+             alpha: float, beta: float, gamma: float) -> tuple[Vec3, Vec3, Vec3]:
+    """Predict with constant acceleration over dt, correct by the innovation; in place."""
+    hdt2 = 0.5 * dt * dt
+    # unrolled over the three joints: this runs every tick on both sides
+    r = q[0] - (x[0] + dt * v[0] + hdt2 * a[0])
+    x[0] += dt * v[0] + hdt2 * a[0] + alpha * r
+    v[0] += dt * a[0] + beta * r
+    a[0] += gamma * r
+    r = q[1] - (x[1] + dt * v[1] + hdt2 * a[1])
+    x[1] += dt * v[1] + hdt2 * a[1] + alpha * r
+    v[1] += dt * a[1] + beta * r
+    a[1] += gamma * r
+    r = q[2] - (x[2] + dt * v[2] + hdt2 * a[2])
+    x[2] += dt * v[2] + hdt2 * a[2] + alpha * r
+    v[2] += dt * a[2] + beta * r
+    a[2] += gamma * r
+    return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
 
 
 class JointStateEstimator:
@@ -35,6 +63,7 @@ class JointStateEstimator:
         self._a = [0.0, 0.0, 0.0]
         self._dt_cached = -1.0
         self._gains = (0.0, 0.0, 0.0)
+        self._step = _compiled_step or _correct
 
     def reset(self) -> None:
         self._t = None
@@ -69,21 +98,7 @@ class JointStateEstimator:
             return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
         self._t = now
         alpha, beta, gamma = self._gains_for(dt)
-        hdt2 = 0.5 * dt * dt
-        # unrolled over the three joints: this runs every tick on both sides
-        r = q[0] - (x[0] + dt * v[0] + hdt2 * a[0])
-        x[0] += dt * v[0] + hdt2 * a[0] + alpha * r
-        v[0] += dt * a[0] + beta * r
-        a[0] += gamma * r
-        r = q[1] - (x[1] + dt * v[1] + hdt2 * a[1])
-        x[1] += dt * v[1] + hdt2 * a[1] + alpha * r
-        v[1] += dt * a[1] + beta * r
-        a[1] += gamma * r
-        r = q[2] - (x[2] + dt * v[2] + hdt2 * a[2])
-        x[2] += dt * v[2] + hdt2 * a[2] + alpha * r
-        v[2] += dt * a[2] + beta * r
-        a[2] += gamma * r
-        return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
+        return self._step(x, v, a, q, dt, alpha, beta, gamma)
 
 
 class FiniteDifference:

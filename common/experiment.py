@@ -9,10 +9,10 @@ and 500 ms slave->master).
 from __future__ import annotations
 
 import argparse
-from array import array
 import json
 import logging
 import math
+import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -62,8 +62,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     m2s = DelayLine(delay_s)
     s2m = DelayLine(delay_s)
 
-    rows = array("d")
-    append = rows.extend
+    rows = bytearray()
+    pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
     faults: list[str] = []
     wall0 = time.perf_counter()
     next_report = wall0 + 1.0
@@ -95,9 +95,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         qm, qs = mdev.q, sdev.q
         em, es = master.e, slave.e
         ta, th = sdev.applied, mdev.applied
-        append((t, qm[0], qm[1], qm[2], qs[0], qs[1], qs[2], em[0], em[1], em[2], es[0], es[1], es[2],
-                ta[0], ta[1], ta[2], th[0], th[1], th[2], sdev.in_contact, master.latest is not None,
-                sdev.contact_mask))
+        rows += pack(t, *qm, *qs, *em, *es, *ta, *th, sdev.in_contact, master.latest is not None, sdev.contact_mask)
         if progress and (i & 1023) == 0:
             now = time.perf_counter()
             if now >= next_report:

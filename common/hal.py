@@ -115,9 +115,11 @@ class Device:
     def saturate(self, tau: Vec3) -> tuple[Vec3, Status]:
         """Clip to the torque limits; replace a non-finite command by zero."""
         t1, t2, t3 = tau
+        l1, l2, l3 = self.torque_limit
+        if -l1 <= t1 <= l1 and -l2 <= t2 <= l2 and -l3 <= t3 <= l3:  # the usual case (NaN fails every test)
+            return (t1, t2, t3), Status.OK
         if not (math.isfinite(t1) and math.isfinite(t2) and math.isfinite(t3)):
             return (0.0, 0.0, 0.0), Status.REJECTED
-        l1, l2, l3 = self.torque_limit
         c1 = l1 if t1 > l1 else (-l1 if t1 < -l1 else t1)
         c2 = l2 if t2 > l2 else (-l2 if t2 < -l2 else t2)
         c3 = l3 if t3 > l3 else (-l3 if t3 < -l3 else t3)

@@ -37,6 +37,9 @@ class DelayLine:
         self.burst_enter = float(burst_enter)
         self.burst_exit = float(burst_exit)
         self.outages = tuple((float(a), float(b)) for a, b in outages)
+        # without any loss model or jitter, send and receive take their short paths (every tick, both ways)
+        self._lossy = bool(self.loss or self.burst_enter or self.outages)
+        self._plain = not (self.jitter or self.reorder)
         self._in_burst = False
         self._t_first: float | None = None
         self._rng = random.Random(seed)
@@ -70,10 +73,17 @@ class DelayLine:
 
     def send(self, item: Any, now: float) -> None:
         self.sent += 1
-        if self._lost(now):
+        if self._lossy and self._lost(now):
             self.dropped += 1
             return
-        self._enqueue(item, now)
+        if self._plain:
+            due = now + self.delay
+            if due < self._last_due:
+                due = self._last_due
+            self._last_due = due
+            self._fifo.append((due, item))
+        else:
+            self._enqueue(item, now)
         if self.duplicate and self._rng.random() < self.duplicate:
             self.duplicated += 1
             self._enqueue(item, now)
@@ -93,8 +103,10 @@ class DelayLine:
             self._fifo.append((due, item))
 
     def receive(self, now: float) -> list[Any]:
-        out = []
         fifo = self._fifo
+        if not self._heap and (not fifo or fifo[0][0] > now):
+            return []
+        out = []
         while fifo and fifo[0][0] <= now:
             out.append(fifo.popleft()[1])
         heap = self._heap

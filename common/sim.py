@@ -21,6 +21,8 @@ What makes it behave like the device rather than echo commands:
 from __future__ import annotations
 
 import math
+import os
+import struct
 from array import array
 from dataclasses import dataclass
 from typing import Protocol, Sequence
@@ -199,6 +201,8 @@ class Operator:
             self._samples = n
         self._t_ref = -math.inf
         self._held: Vec3 = (0.0, 0.0, 0.0)
+        self._spec = (struct.pack("10d", *self._consts)
+                      if _plant is not None and not os.environ.get("TELEOP_PURE_PYTHON") else None)
 
     def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
         # The hand is sampled, not continuous: its torque is recomputed once per
@@ -212,8 +216,11 @@ class Operator:
         self._t_ref = t
         if tab is not None and 0 <= i < self._samples:
             j = 6 * i
-            r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
             dt = t - i * self.resample_s
+            if self._spec is not None:  # the arithmetic below, compiled (common/_plant.c)
+                self._held = _plant.hand_torque(self._spec, tab, j, dt, q, qd)
+                return self._held
+            r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
         else:
             (r1, r2, r3), (rd1, rd2, rd3), _ = self.motion.evaluate(t)
             dt = 0.0
@@ -243,8 +250,6 @@ _MAX_OBST, _HEAD, _OBST = 16, 27, 13
 
 def _compiled_params(dev: "SimulatedOmni") -> bytes | None:
     """The flat float64 parameter buffer of common/_plant.c, or None to run the Python step."""
-    import os
-    import struct
     env = dev.environment
     if _plant is None or os.environ.get("TELEOP_PURE_PYTHON"):
         return None

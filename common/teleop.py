@@ -125,7 +125,8 @@ class SlaveCore:
             self.seq += 1
             return hold, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode))
         self.limit_reason = None
-        self._event("state", now)
+        if self.mode is not SlaveMode.TRACKING:  # (TRACKING, "state") -> TRACKING: no lookup every tick
+            self._event("state", now)
         if self.mode is SlaveMode.TRACKING:
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             tau = out.tau
@@ -213,7 +214,8 @@ class MasterCore:
             self.unmatched += 1
             return False
         self.latest = msg
-        self._event("link_up", now)
+        if self.mode is not MasterMode.FEEDBACK:  # (FEEDBACK, "link_up") -> FEEDBACK: no lookup every message
+            self._event("link_up", now)
         return True
 
     def step(self, now: float, q: Vec3) -> tuple[Vec3, MasterState]:

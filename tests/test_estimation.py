@@ -61,3 +61,21 @@ def test_first_sample_starts_at_rest_and_bad_bandwidth_is_refused():
     for bad in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(ValueError):
             JointStateEstimator(bad)
+
+
+def test_compiled_tracking_step_equals_the_python_reference():
+    import random
+
+    from common import estimation
+
+    if estimation._compiled_step is None:
+        pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")
+    rng = random.Random(3)
+    fast, ref = estimation.JointStateEstimator(20.0), estimation.JointStateEstimator(20.0)
+    ref._step = estimation._correct
+    assert fast._step is estimation._compiled_step
+    t = 0.0
+    for i in range(20000):
+        t += 1 / 1600 * rng.uniform(0.5, 1.5)  # irregular periods: the gains change every tick
+        q = (math.sin(t) + rng.uniform(-4e-4, 4e-4), 0.3 * t, rng.choice([0.0, 4e-4]))
+        assert fast.update(q, t) == ref.update(q, t)  # bit for bit

@@ -212,6 +212,9 @@ def test_compiled_step_equals_the_python_step(env_kind):
     a, b = make(), make()
     assert a.kernel == "compiled"
     b._compiled = None  # the Python reference
+    if env_kind == "operator":
+        assert a.environment._spec is not None
+        b.environment._spec = None  # the hand's Python arithmetic too
     rng = np.random.default_rng(5)
     masks, stops = set(), set()
     for i in range(1, 4000):
@@ -220,6 +223,7 @@ def test_compiled_step_equals_the_python_step(env_kind):
             d.write(tau, i * DT)
             d.read(i * DT)
         assert np.allclose(a.q, b.q, atol=1e-12) and np.allclose(a.qd, b.qd, atol=1e-10), i
+        assert a.env_torque == b.env_torque or env_kind != "operator"  # the hand: bit for bit
         assert a.contact_mask == b.contact_mask and a.at_stop == b.at_stop
         masks.add(a.contact_mask)
         stops.add(a.at_stop)

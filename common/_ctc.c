@@ -1,0 +1,134 @@
+/* Compiled kernels of the control core, optional: the arithmetic of
+ *   computed_torque_pd  (common/control.py: eq 13 with the u of eq 16, through
+ *                        common/dynamics.mass_and_bias)
+ *   tracking_step       (common/estimation.py: JointStateEstimator.update's correction)
+ * in the same order as the Python, which stays the reference: tests/test_control.py and
+ * tests/test_estimation.py hold the two equal, and TELEOP_PURE_PYTHON=1 runs the Python.
+ * Built with -ffp-contract=off so that no multiply-add is fused where Python rounds twice.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+#define HALF_PI 1.5707963267948966
+
+static int get3(PyObject *seq, double *out) {
+    if (PyTuple_Check(seq) && PyTuple_GET_SIZE(seq) == 3) {  /* the hot path: the cores pass tuples */
+        for (int i = 0; i < 3; i++) {
+            out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(seq, i));
+            if (out[i] == -1.0 && PyErr_Occurred()) return -1;
+        }
+        return 0;
+    }
+    PyObject *fast = PySequence_Fast(seq, "expected a sequence of 3 floats");
+    if (!fast) return -1;
+    if (PySequence_Fast_GET_SIZE(fast) != 3) {
+        Py_DECREF(fast);
+        PyErr_SetString(PyExc_ValueError, "expected 3 values");
+        return -1;
+    }
+    for (int i = 0; i < 3; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
+        if (out[i] == -1.0 && PyErr_Occurred()) { Py_DECREF(fast); return -1; }
+    }
+    Py_DECREF(fast);
+    return 0;
+}
+
+/* computed_torque_pd(k: bytes (10 float64), printed: bool, q, qd, qdd_ff, e, ed, kp, kd)
+ *   -> M(q) (qdd_ff + kd e' + kp e) + C(q, q') q' + N(q), all 3-tuples */
+static PyObject *computed_torque_pd(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 9 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != 10 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_TypeError, "computed_torque_pd(k, printed, q, qd, qdd_ff, e, ed, kp, kd)");
+        return NULL;
+    }
+    const double *k = (const double *)PyBytes_AS_STRING(args[0]);
+    int printed = PyObject_IsTrue(args[1]);
+    double q[3], qd[3], ff[3], e[3], ed[3], kp[3], kd[3];
+    if (printed < 0 || get3(args[2], q) || get3(args[3], qd) || get3(args[4], ff) || get3(args[5], e)
+        || get3(args[6], ed) || get3(args[7], kp) || get3(args[8], kd))
+        return NULL;
+    /* pd_acceleration */
+    double u1 = ff[0] + kd[0] * ed[0] + kp[0] * e[0];
+    double u2 = ff[1] + kd[1] * ed[1] + kp[1] * e[1];
+    double u3 = ff[2] + kd[2] * ed[2] + kp[2] * e[2];
+    /* mass_and_bias */
+    double q2 = q[1], q3 = q[2], qd1 = qd[0], qd2 = qd[1], qd3 = qd[2];
+    double s2 = sin(q2), c2 = cos(q2), s3 = sin(q3), c3 = cos(q3);
+    double k3 = k[2], k4 = k[3];
+    double s22 = 2.0 * s2 * c2;
+    double k3s33 = 2.0 * k3 * s3 * c3;
+    double hk4 = 0.5 * k4;
+    double hk4c2c3 = hk4 * c2 * c3;
+    double a = k[1] * s22 + hk4 * s2 * s3;
+    double b = -k3s33 + hk4c2c3;
+    double b13 = printed ? -k3s33 - hk4c2c3 : b;
+    double hk4c23 = hk4 * (c2 * c3 + s2 * s3);
+    double m11 = k[0] + k[1] * (1.0 - 2.0 * s2 * s2) + k3 * (1.0 - 2.0 * s3 * s3) + k4 * c2 * s3;
+    double m12 = k[4] * s2, m13 = 0.0, m22 = k[5];
+    double m23 = -hk4 * (s2 * c3 - c2 * s3);
+    double m33 = k[6];
+    double h1 = -2.0 * a * qd1 * qd2 + (b + b13) * qd1 * qd3 + k[4] * c2 * qd2 * qd2;
+    double h2 = a * qd1 * qd1 + hk4c23 * qd3 * qd3 + k[7] * c2 + k[9] * (q2 - HALF_PI);
+    double h3 = -b13 * qd1 * qd1 - hk4c23 * qd2 * qd2 + k[8] * s3;
+    /* computed_torque */
+    return Py_BuildValue("(ddd)", m11 * u1 + m12 * u2 + m13 * u3 + h1,
+                         m12 * u1 + m22 * u2 + m23 * u3 + h2,
+                         m13 * u1 + m23 * u2 + m33 * u3 + h3);
+}
+
+/* tracking_step(x: list, v: list, a: list, q: tuple, dt, alpha, beta, gamma)
+ *   -> ((x1, x2, x3), (v1, v2, v3), (a1, a2, a3)); x, v, a updated in place */
+static PyObject *tracking_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "tracking_step(x, v, a, q, dt, alpha, beta, gamma)");
+        return NULL;
+    }
+    PyObject *lists[3] = {args[0], args[1], args[2]};
+    double s[3][3];
+    for (int j = 0; j < 3; j++) {
+        if (!PyList_Check(lists[j]) || PyList_GET_SIZE(lists[j]) != 3) {
+            PyErr_SetString(PyExc_TypeError, "x, v, a must be lists of 3 floats");
+            return NULL;
+        }
+        for (int i = 0; i < 3; i++) {
+            s[j][i] = PyFloat_AsDouble(PyList_GET_ITEM(lists[j], i));
+            if (s[j][i] == -1.0 && PyErr_Occurred()) return NULL;
+        }
+    }
+    double q[3];
+    if (get3(args[3], q)) return NULL;
+    double dt = PyFloat_AsDouble(args[4]), alpha = PyFloat_AsDouble(args[5]);
+    double beta = PyFloat_AsDouble(args[6]), gamma = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred()) return NULL;
+    double hdt2 = 0.5 * dt * dt;
+    double *x = s[0], *v = s[1], *a = s[2];
+    for (int i = 0; i < 3; i++) {
+        double r = q[i] - (x[i] + dt * v[i] + hdt2 * a[i]);
+        x[i] += dt * v[i] + hdt2 * a[i] + alpha * r;
+        v[i] += dt * a[i] + beta * r;
+        a[i] += gamma * r;
+    }
+    for (int j = 0; j < 3; j++) {
+        for (int i = 0; i < 3; i++) {
+            PyObject *f = PyFloat_FromDouble(s[j][i]);
+            if (!f) return NULL;
+            PyList_SetItem(lists[j], i, f);
+        }
+    }
+    return Py_BuildValue("((ddd)(ddd)(ddd))", x[0], x[1], x[2], v[0], v[1], v[2], a[0], a[1], a[2]);
+}
+
+static PyMethodDef methods[] = {
+    {"computed_torque_pd", (PyCFunction)(void (*)(void))computed_torque_pd, METH_FASTCALL,
+     "eq 13 with the PD acceleration of eq 16"},
+    {"tracking_step", (PyCFunction)(void (*)(void))tracking_step, METH_FASTCALL,
+     "one correction of the alpha-beta-gamma tracking filter"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_ctc", NULL, -1, methods};
+
+PyMODINIT_FUNC PyInit__ctc(void) { return PyModule_Create(&module); }
