@@ -78,12 +78,12 @@ static PyObject *computed_torque_pd(PyObject *self, PyObject *const *args, Py_ss
                          m13 * u1 + m23 * u2 + m33 * u3 + h3);
 }
 
-/* tracking_step(x: list, v: list, a: list, q: tuple, dt, alpha, beta, gamma)
+/* tracking_step(x: list, v: list, a: list, q: tuple, dt, (alpha, beta, gamma))
  *   -> ((x1, x2, x3), (v1, v2, v3), (a1, a2, a3)); x, v, a updated in place */
 static PyObject *tracking_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 8) {
-        PyErr_SetString(PyExc_TypeError, "tracking_step(x, v, a, q, dt, alpha, beta, gamma)");
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "tracking_step(x, v, a, q, dt, (alpha, beta, gamma))");
         return NULL;
     }
     PyObject *lists[3] = {args[0], args[1], args[2]};
@@ -98,10 +98,9 @@ static PyObject *tracking_step(PyObject *self, PyObject *const *args, Py_ssize_t
             if (s[j][i] == -1.0 && PyErr_Occurred()) return NULL;
         }
     }
-    double q[3];
-    if (get3(args[3], q)) return NULL;
-    double dt = PyFloat_AsDouble(args[4]), alpha = PyFloat_AsDouble(args[5]);
-    double beta = PyFloat_AsDouble(args[6]), gamma = PyFloat_AsDouble(args[7]);
+    double q[3], g[3];
+    if (get3(args[3], q) || get3(args[5], g)) return NULL;
+    double dt = PyFloat_AsDouble(args[4]), alpha = g[0], beta = g[1], gamma = g[2];
     if (PyErr_Occurred()) return NULL;
     double hdt2 = 0.5 * dt * dt;
     double *x = s[0], *v = s[1], *a = s[2];

@@ -25,6 +25,9 @@ if os.environ.get("TELEOP_PURE_PYTHON"):
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
+# does): the generated __new__ is a Python-level call and costs twice as much.
+_new = tuple.__new__
 
 
 def _vec3(name: str, values: Sequence[float]) -> Vec3:
@@ -159,7 +162,7 @@ class SlaveLaw:
         e = (qm[0] - qs[0], qm[1] - qs[1], qm[2] - qs[2])
         ed = (qmd[0] - qsd[0], qmd[1] - qsd[1], qmd[2] - qsd[2])
         edd = (qmdd[0] - qsdd[0], qmdd[1] - qsdd[1], qmdd[2] - qsdd[2])
-        return SlaveOutput(self._torque(qs, qsd, qmdd, e, ed), e, ed, edd)
+        return _new(SlaveOutput, (self._torque(qs, qsd, qmdd, e, ed), e, ed, edd))
 
 
 class MasterOutput(NamedTuple):
@@ -205,7 +208,7 @@ class MasterLaw:
         eps = self.thresholds.eps
         active = (abs(em[0]) >= eps[0], abs(em[1]) >= eps[1], abs(em[2]) >= eps[2])
         if not (active[0] or active[1] or active[2]):
-            return MasterOutput(ZERO3, em, active)
+            return _new(MasterOutput, (ZERO3, em, active))
         emd = (-esd[0], -esd[1], -esd[2])
         if self._reconstruct:
             qsdd = (qmdd_answered[0] - esdd[0], qmdd_answered[1] - esdd[1], qmdd_answered[2] - esdd[2])
@@ -215,4 +218,4 @@ class MasterLaw:
         tau = (full[0] if active[0] else 0.0,
                full[1] if active[1] else 0.0,
                full[2] if active[2] else 0.0)
-        return MasterOutput(tau, em, active)
+        return _new(MasterOutput, (tau, em, active))

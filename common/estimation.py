@@ -31,8 +31,9 @@ Vec3 = tuple[float, float, float]
 
 
 def _correct(x: list[float], v: list[float], a: list[float], q, dt: float,
-             alpha: float, beta: float, gamma: float) -> tuple[Vec3, Vec3, Vec3]:
+             gains: tuple[float, float, float]) -> tuple[Vec3, Vec3, Vec3]:
     """Predict with constant acceleration over dt, correct by the innovation; in place."""
+    alpha, beta, gamma = gains
     hdt2 = 0.5 * dt * dt
     # unrolled over the three joints: this runs every tick on both sides
     r = q[0] - (x[0] + dt * v[0] + hdt2 * a[0])
@@ -86,19 +87,19 @@ class JointStateEstimator:
 
     def update(self, q: Vec3, now: float) -> tuple[Vec3, Vec3, Vec3]:
         """Feed one sample taken at ``now`` (s); returns (q, q', q'') estimates."""
+        t = self._t
+        if t is not None and now > t:  # every tick but the first
+            self._t = now
+            dt = now - t
+            return self._step(self._x, self._v, self._a, q, dt, self._gains_for(dt))
         x, v, a = self._x, self._v, self._a
-        if self._t is None:
+        if t is None:
             self._t = now
             x[0], x[1], x[2] = q
             v[0] = v[1] = v[2] = 0.0
             a[0] = a[1] = a[2] = 0.0
             return (x[0], x[1], x[2]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        dt = now - self._t
-        if dt <= 0.0:
-            return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
-        self._t = now
-        alpha, beta, gamma = self._gains_for(dt)
-        return self._step(x, v, a, q, dt, alpha, beta, gamma)
+        return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])  # no time has passed
 
 
 class FiniteDifference:

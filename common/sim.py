@@ -245,6 +245,9 @@ except ImportError:  # pragma: no cover - exercised on machines without a compil
     _plant = None
 
 _ZERO = (0.0, 0.0, 0.0)
+# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
+# does): the generated __new__ is a Python-level call and costs twice as much.
+_new = tuple.__new__
 _MAX_OBST, _HEAD, _OBST = 16, 27, 13
 
 
@@ -457,7 +460,7 @@ class SimulatedOmni(Device):
         status = Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE
         n = int((now - self.t) / self.h + 1e-6)
         if self._compiled is not None:
-            return JointReading(now, self._integrate_compiled(n), status)
+            return _new(JointReading, (now, self._integrate_compiled(n), status))
         if n > 0:
             self._integrate(n)
         qz = self.quantum
@@ -466,7 +469,7 @@ class SimulatedOmni(Device):
             meas = (round(q[0] / qz) * qz, round(q[1] / qz) * qz, round(q[2] / qz) * qz)
         else:
             meas = (q[0], q[1], q[2])
-        return JointReading(now, meas, status)
+        return _new(JointReading, (now, meas, status))
 
     def write(self, tau: Vec3, now: float) -> Status:
         if self.state is not Lifecycle.ACTIVE:

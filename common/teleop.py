@@ -17,6 +17,9 @@ from .messages import MasterState, SlaveErrors
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
 
 Vec3 = tuple[float, float, float]
+# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
+# does): the generated __new__ is a Python-level call and costs twice as much.
+_new = tuple.__new__
 HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
 
 
@@ -123,7 +126,7 @@ class SlaveCore:
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             self.e = out.e
             self.seq += 1
-            return hold, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode))
+            return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
         self.limit_reason = None
         if self.mode is not SlaveMode.TRACKING:  # (TRACKING, "state") -> TRACKING: no lookup every tick
             self._event("state", now)
@@ -134,7 +137,7 @@ class SlaveCore:
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
         self.e = out.e
         self.seq += 1
-        return tau, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode))
+        return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
 
     def _resume(self, now: float, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
         """Walk a reference from the slave's pose to the master's; blend the torque in.
@@ -236,4 +239,4 @@ class MasterCore:
                 tau = (tau[0] * a, tau[1] * a, tau[2] * a)
         self.seq += 1
         self._qdd_hist[self.seq % HISTORY] = qmdd
-        return tau, MasterState(self.seq, now, qm, qmd, qmdd)
+        return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd))
