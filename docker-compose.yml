@@ -4,6 +4,9 @@
 # Traces and summaries land in ./out/compose/ on the host.
 # The daemons listen on 0.0.0.0 inside a compose network that only these two containers
 # join, so they run with --insecure (no pre-shared key); between real hosts use --key-file.
+# SYS_NICE lets the control loops run under SCHED_FIFO (network.rt_priority) where the
+# host's container runtime allows real-time scheduling; elsewhere they log it and run as
+# ordinary processes.
 services:
   slave:
     build: .
@@ -14,6 +17,7 @@ services:
     volumes:
       - ./out/compose:/out
     networks: [teleop]
+    cap_add: [SYS_NICE]
     healthcheck:
       test: ["CMD", "python", "-m", "common.health", "/out/slave.status.json", "--max-age", "3"]
       interval: 5s
@@ -32,6 +36,7 @@ services:
     volumes:
       - ./out/compose:/out
     networks: [teleop]
+    cap_add: [SYS_NICE]
     healthcheck:
       test: ["CMD", "python", "-m", "common.health", "/out/master.status.json", "--max-age", "3"]
       interval: 5s
