@@ -35,19 +35,19 @@ static int get3(PyObject *seq, double *out) {
     return 0;
 }
 
-/* computed_torque_pd(k: bytes (10 float64), printed: bool, q, qd, qdd_ff, e, ed, kp, kd)
+/* computed_torque_pd(k: bytes (10 float64), printed: bool, kp, kd, q, qd, qdd_ff, e, ed)
  *   -> M(q) (qdd_ff + kd e' + kp e) + C(q, q') q' + N(q), all 3-tuples */
 static PyObject *computed_torque_pd(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 9 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != 10 * (Py_ssize_t)sizeof(double)) {
-        PyErr_SetString(PyExc_TypeError, "computed_torque_pd(k, printed, q, qd, qdd_ff, e, ed, kp, kd)");
+        PyErr_SetString(PyExc_TypeError, "computed_torque_pd(k, printed, kp, kd, q, qd, qdd_ff, e, ed)");
         return NULL;
     }
     const double *k = (const double *)PyBytes_AS_STRING(args[0]);
     int printed = PyObject_IsTrue(args[1]);
     double q[3], qd[3], ff[3], e[3], ed[3], kp[3], kd[3];
-    if (printed < 0 || get3(args[2], q) || get3(args[3], qd) || get3(args[4], ff) || get3(args[5], e)
-        || get3(args[6], ed) || get3(args[7], kp) || get3(args[8], kd))
+    if (printed < 0 || get3(args[2], kp) || get3(args[3], kd) || get3(args[4], q) || get3(args[5], qd)
+        || get3(args[6], ff) || get3(args[7], e) || get3(args[8], ed))
         return NULL;
     /* pd_acceleration */
     double u1 = ff[0] + kd[0] * ed[0] + kp[0] * e[0];

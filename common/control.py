@@ -12,6 +12,7 @@ import math
 import os
 import struct
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple, Sequence
 
 from .dynamics import PhantomOmni, mass_and_bias
@@ -92,8 +93,8 @@ def pd_acceleration(gains: Gains, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
             qdd_ff[2] + kd[2] * ed[2] + kp[2] * e[2])
 
 
-def computed_torque_pd(k: Sequence[float], printed: bool, q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3,
-                       kp: Vec3, kd: Vec3) -> Vec3:
+def computed_torque_pd(k: Sequence[float], printed: bool, kp: Vec3, kd: Vec3,
+                       q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
     """Eq 13 with the u of eq 16: M(q) (q''_ff + Kd e' + Kp e) + C(q, q') q' + N(q).
 
     The reference for the compiled kernel, which has the same arithmetic in the same
@@ -108,22 +109,16 @@ def computed_torque_pd(k: Sequence[float], printed: bool, q: Vec3, qd: Vec3, qdd
             m13 * u1 + m23 * u2 + m33 * u3 + h3)
 
 
-class _TorqueKernel:
-    """``computed_torque_pd`` bound to one model and one set of gains, compiled where built."""
+def torque_kernel(model: PhantomOmni, gains: Gains, compiled: bool = True):
+    """``computed_torque_pd`` bound to one model and one set of gains: f(q, qd, qdd_ff, e, ed).
 
-    __slots__ = ("compiled", "_k", "_kbuf", "_printed", "_kp", "_kd")
-
-    def __init__(self, model: PhantomOmni, gains: Gains) -> None:
-        self._k = model.params.k
-        self._kbuf = struct.pack("10d", *self._k)
-        self._printed = model.coriolis_form == "printed"
-        self._kp, self._kd = gains.kp, gains.kd
-        self.compiled = _compiled_ctc is not None
-
-    def __call__(self, q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
-        if self.compiled:
-            return _compiled_ctc(self._kbuf, self._printed, q, qd, qdd_ff, e, ed, self._kp, self._kd)
-        return computed_torque_pd(self._k, self._printed, q, qd, qdd_ff, e, ed, self._kp, self._kd)
+    The compiled kernel where it was built (and ``compiled``), else the Python; bound with
+    functools.partial, which adds no Python-level call.
+    """
+    printed = model.coriolis_form == "printed"
+    if compiled and _compiled_ctc is not None:
+        return partial(_compiled_ctc, struct.pack("10d", *model.params.k), printed, gains.kp, gains.kd)
+    return partial(computed_torque_pd, model.params.k, printed, gains.kp, gains.kd)
 
 
 class CTCController:
@@ -156,7 +151,7 @@ class SlaveLaw:
     def __init__(self, model: PhantomOmni, gains: Gains) -> None:
         self.model = model
         self.gains = gains
-        self._torque = _TorqueKernel(model, gains)
+        self._torque = torque_kernel(model, gains)
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd: Vec3, qs: Vec3, qsd: Vec3, qsdd: Vec3) -> SlaveOutput:
         e = (qm[0] - qs[0], qm[1] - qs[1], qm[2] - qs[2])
@@ -200,7 +195,7 @@ class MasterLaw:
         self.thresholds = thresholds
         self.slave_accel = slave_accel
         self._reconstruct = slave_accel == "reconstructed"
-        self._torque = _TorqueKernel(model, gains)
+        self._torque = torque_kernel(model, gains)
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd_answered: Vec3,
                 es: Vec3, esd: Vec3, esdd: Vec3) -> MasterOutput:

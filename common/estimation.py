@@ -91,7 +91,9 @@ class JointStateEstimator:
         if t is not None and now > t:  # every tick but the first
             self._t = now
             dt = now - t
-            return self._step(self._x, self._v, self._a, q, dt, self._gains_for(dt))
+            if abs(dt - self._dt_cached) > 1e-9 * dt:
+                self._gains_for(dt)
+            return self._step(self._x, self._v, self._a, q, dt, self._gains)
         x, v, a = self._x, self._v, self._a
         if t is None:
             self._t = now

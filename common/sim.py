@@ -359,6 +359,13 @@ class SimulatedOmni(Device):
         if hand is not None:
             # the hand is sampled once per control tick, exactly as in the Python step
             substeps = self.substeps
+            if n <= substeps:  # one control tick: the usual case
+                ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
+                out = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, ext, self.t, self.quantum)
+                self.t = out[0]
+                self.env_torque = ext
+                self.at_stop = out[2] != 0
+                return out[6]
             while True:
                 chunk = n if n < substeps else substeps
                 ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
@@ -476,6 +483,11 @@ class SimulatedOmni(Device):
             self._tau = (0.0, 0.0, 0.0)
             self.applied = self._tau
             return Status.FAULT if self.state is Lifecycle.FAULT else Status.NOT_ACTIVE
+        t1, t2, t3 = tau
+        l1, l2, l3 = self.torque_limit
+        if -l1 <= t1 <= l1 and -l2 <= t2 <= l2 and -l3 <= t3 <= l3:  # Device.saturate's usual case, inline
+            self._tau = self.applied = (t1, t2, t3)
+            return Status.OK
         clipped, status = self.saturate(tau)
         self._tau = clipped
         self.applied = clipped

@@ -34,7 +34,7 @@ def command(device, tau: Vec3, now: float) -> bool:
     Such a torque is replaced by zero and the device is disabled (the loop's answer to
     a fault it cannot explain).  Returns False when that happened.
     """
-    if finite3(tau):
+    if math.isfinite(tau[0] + tau[1] + tau[2]):  # finite3, inline: this runs every tick
         device.write(tau, now)
         return True
     device.write(ZERO3, now)

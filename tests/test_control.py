@@ -124,22 +124,15 @@ def test_compiled_torque_kernel_equals_the_python_reference():
     if control._compiled_ctc is None:
         pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")
     rng = random.Random(7)
+    gains = Gains((400.0, 300.0, 200.0), (40.0, 30.0, 20.0))
     for form in ("christoffel", "printed"):
         model = PhantomOmni(coriolis_form=form)
-        law = control._TorqueKernel(model, Gains((400.0, 300.0, 200.0), (40.0, 30.0, 20.0)))
-        assert law.compiled
+        fast, ref = control.torque_kernel(model, gains), control.torque_kernel(model, gains, compiled=False)
+        assert fast.func is control._compiled_ctc and ref.func is control.computed_torque_pd
         for _ in range(3000):
             v = [tuple(rng.uniform(-3, 3) for _ in range(3)) for _ in range(5)]
-            fast = law(*v)
-            law.compiled = False
-            ref = law(*v)
-            law.compiled = True
-            assert fast == ref  # bit for bit: same operations in the same order
-            assert ref == control.computed_torque(model, v[0], v[1], control.pd_acceleration(law_gains(law), v[2], v[3], v[4]))
+            assert fast(*v) == ref(*v)  # bit for bit: same operations in the same order
+            assert ref(*v) == control.computed_torque(model, v[0], v[1], control.pd_acceleration(gains, v[2], v[3], v[4]))
     with pytest.raises((TypeError, ValueError)):
-        control._compiled_ctc(b"\0" * 80, False, (0.0, 0.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3,
-                              (1.0,) * 3, (1.0,) * 3)
-
-
-def law_gains(kernel):
-    return Gains(kernel._kp, kernel._kd)
+        control._compiled_ctc(b"\0" * 80, False, (1.0,) * 3, (1.0,) * 3, (0.0, 0.0), (0.0,) * 3, (0.0,) * 3,
+                              (0.0,) * 3, (0.0,) * 3)
