@@ -5,7 +5,9 @@ a 1600 Hz loop whose caches go cold between ticks (docs/performance.md); packing
 the same row as float64 costs 0.4 us.  So the loop only packs, and hands the
 packed rows to a writer process (``python -m common.recorder``) through a pipe
 every ``batch_s``; the writer formats the CSV and writes and flushes the file,
-on whichever CPU is free, at ordinary priority.
+on whichever CPU is free, at ordinary priority.  ``batch_s`` = 0.2 s: the tick that hands
+a batch over costs some 10-30 us more, and at 50 ms those ticks (1.25 % of them at 1600 Hz)
+set the loop's p99; at 0.2 s they are 0.3 %.
 
 Crash behaviour: the daemon opens the file (so a bad path fails at start, in the
 daemon) and the writer inherits it.  If the daemon dies, even by SIGKILL, the
@@ -45,7 +47,7 @@ def format_rows(fmt: str, row_struct: struct.Struct, data: bytes | bytearray | m
 
 
 class TraceRecorder:
-    def __init__(self, path: str, columns: Sequence[str], formats: Sequence[str], batch_s: float = 0.05,
+    def __init__(self, path: str, columns: Sequence[str], formats: Sequence[str], batch_s: float = 0.2,
                  max_pending: int = 8 << 20, offload: bool = True) -> None:
         if len(columns) != len(formats):
             raise ValueError("one format per column")

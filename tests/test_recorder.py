@@ -89,7 +89,7 @@ def test_the_trace_survives_sigkill_of_the_daemon(tmp_path):
     assert all(len(r) == len(header) for r in rows)
     t = [r[0] for r in rows]
     assert len(rows) > 1000
-    # the slave's clock is this host's CLOCK_MONOTONIC: at most one batch (50 ms) plus the
+    # the slave's clock is this host's CLOCK_MONOTONIC: at most one batch (0.2 s) plus the
     # kill's own latency is missing at the end
-    assert t_kill - 0.25 < t[-1] <= t_kill
+    assert t_kill - 0.45 < t[-1] <= t_kill
     assert all(b > a for a, b in zip(t, t[1:]))
