@@ -519,7 +519,7 @@ class Daemon:
                 self._next_hello = now + self.net.hello_interval_ms / 1000.0
             self._flush_delay_line(now)
             if self.recorder is not None:
-                self.recorder.add((now,) + row + (link_ok,), now)
+                self.recorder.add_row(now, row, link_ok)
         except Exception as exc:  # a bug must not leave torque on: safe the device and stop
             self.log.exception("error in the control loop; zero torque, stopping")
             self.exception = repr(exc)

@@ -100,6 +100,16 @@ class TraceRecorder:
             self.flush()
             self._next_flush = now + self.batch_s
 
+    def add_row(self, now: float, row: tuple, last: float) -> None:
+        """``add((now, *row, last), now)`` without building the joined tuple (the daemons' per-tick call)."""
+        self._buf += self._pack(now, *row, last)
+        self.rows += 1
+        if self._next_flush is None:
+            self._next_flush = now + self.batch_s
+        elif now >= self._next_flush:
+            self.flush()
+            self._next_flush = now + self.batch_s
+
     def flush(self) -> None:
         buf = self._buf
         if not buf:

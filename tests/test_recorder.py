@@ -93,3 +93,14 @@ def test_the_trace_survives_sigkill_of_the_daemon(tmp_path):
     # kill's own latency is missing at the end
     assert t_kill - 0.45 < t[-1] <= t_kill
     assert all(b > a for a, b in zip(t, t[1:]))
+
+
+def test_add_row_writes_what_add_writes(tmp_path):
+    a = TraceRecorder(str(tmp_path / "a.csv"), COLUMNS, FORMATS, offload=False)
+    b = TraceRecorder(str(tmp_path / "b.csv"), COLUMNS, FORMATS, offload=False)
+    for row in _rows(300):
+        a.add(row, row[0])
+        b.add_row(row[0], row[1:3], row[3])
+    a.close()
+    b.close()
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
