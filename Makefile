@@ -29,9 +29,10 @@ bench: $(STAMP)
 	$(PY) bench/timer_floor.py --mode timerfd
 	$(PY) bench/timer_floor.py --mode sleep
 	$(PY) bench/loop_timing.py --record
+	$(PY) bench/loop_timing.py --record --rate 4000
 	$(PY) bench/tick_cost.py
-	$(PY) bench/max_rate.py
+	$(PY) bench/max_rate.py --rates 1600,3200,4000,5000,6400
 	$(PY) bench/memory.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache build common/*.so
