@@ -65,6 +65,11 @@ class SlaveCore:
         self._t_prev: float | None = None
         self._tripped_until = -math.inf
         self.limit_reason: str | None = None
+        # the joint ranges widened by the safety margin, computed once: checked every tick
+        lim, mg = model.limits, self.safety.range_margin
+        self._range = (lim.lower[0] - mg, lim.lower[1] - mg, lim.lower[2] - mg,
+                       lim.upper[0] + mg, lim.upper[1] + mg, lim.upper[2] + mg,
+                       lim.elbow_lower - mg, lim.elbow_upper + mg)
 
     def _event(self, event: str, now: float) -> None:
         new = SLAVE_TRANSITIONS[(self.mode, event)]
@@ -94,22 +99,17 @@ class SlaveCore:
         return (g[0] - d[0] * qsd[0], g[1] - d[1] * qsd[1], g[2] - d[2] * qsd[2])
 
     def _limits_ok(self, qs: Vec3, qsd: Vec3) -> str | None:
-        sf = self.safety
-        v = sf.max_speed
-        if abs(qsd[0]) > v or abs(qsd[1]) > v or abs(qsd[2]) > v:
+        v = self.safety.max_speed
+        if not (-v <= qsd[0] <= v and -v <= qsd[1] <= v and -v <= qsd[2] <= v):
             return f"joint speed over {v} rad/s"
-        lim = self.model.limits
-        m = sf.range_margin
-        lo, hi = lim.lower, lim.upper
-        if (qs[0] < lo[0] - m or qs[0] > hi[0] + m or qs[1] < lo[1] - m or qs[1] > hi[1] + m
-                or qs[2] < lo[2] - m or qs[2] > hi[2] + m
-                or not lim.elbow_lower - m <= qs[2] - qs[1] <= lim.elbow_upper + m):
+        lo1, lo2, lo3, hi1, hi2, hi3, elo, ehi = self._range
+        if not (lo1 <= qs[0] <= hi1 and lo2 <= qs[1] <= hi2 and lo3 <= qs[2] <= hi3 and elo <= qs[2] - qs[1] <= ehi):
             return "outside the joint range"
         return None
 
     def step(self, now: float, q: Vec3) -> tuple[Vec3, SlaveErrors | None]:
-        qs, qsd, qsdd = self.estimator.update(q, now)
-        self.last = (qs, qsd, qsdd)
+        self.last = est = self.estimator.update(q, now)
+        qs, qsd, qsdd = est
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
         reason = self._limits_ok(qs, qsd)
@@ -222,8 +222,8 @@ class MasterCore:
         return True
 
     def step(self, now: float, q: Vec3) -> tuple[Vec3, MasterState]:
-        qm, qmd, qmdd = self.estimator.update(q, now)
-        self.last = (qm, qmd, qmdd)
+        self.last = est = self.estimator.update(q, now)
+        qm, qmd, qmdd = est
         err = self.latest
         if err is None or err.status != SlaveMode.TRACKING:
             tau = ZERO3
