@@ -204,22 +204,35 @@ static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nar
     return Py_BuildValue("(diiddd(ddd))", t, mask, at_stop, e[0], e[1], e[2], m[0], m[1], m[2]);
 }
 
+/* three floats from any sequence (the device passes lists; an Environment may get others) */
+static int get3_any(PyObject *seq, double *out) {
+    PyObject *fast = PySequence_Fast(seq, "expected a sequence of 3 floats");
+    if (!fast) return -1;
+    int rc = 0;
+    if (PySequence_Fast_GET_SIZE(fast) != 3) {
+        PyErr_SetString(PyExc_ValueError, "expected 3 values");
+        rc = -1;
+    } else {
+        rc = get3(fast, out);
+    }
+    Py_DECREF(fast);
+    return rc;
+}
+
 /* hand_torque(spec: bytes, table: buffer of float64, j: int, dt: float, q: list, qd: list) -> (e1, e2, e3)
  * Operator.torque of common/sim.py once its sample is found: table[j:j+6] = (r, r'), spec =
  * (K1..K3, B1..B3, gravity_support, k8, k9, k10), same arithmetic in the same order. */
 static PyObject *hand_torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs != 6 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != 10 * (Py_ssize_t)sizeof(double)
-        || !(PyList_Check(args[4]) || PyTuple_Check(args[4])) || !(PyList_Check(args[5]) || PyTuple_Check(args[5]))
-        || PySequence_Fast_GET_SIZE(args[4]) != 3 || PySequence_Fast_GET_SIZE(args[5]) != 3) {
-        PyErr_SetString(PyExc_TypeError, "hand_torque(spec, table, j, dt, q, qd): q, qd lists or tuples of 3");
+    if (nargs != 6 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) != 10 * (Py_ssize_t)sizeof(double)) {
+        PyErr_SetString(PyExc_TypeError, "hand_torque(spec, table, j, dt, q, qd)");
         return NULL;
     }
     const double *c = (const double *)PyBytes_AS_STRING(args[0]);
     Py_ssize_t j = PyLong_AsSsize_t(args[2]);
     double dt = PyFloat_AsDouble(args[3]);
     double q[3], qd[3];
-    if (PyErr_Occurred() || get3(args[4], q) || get3(args[5], qd)) return NULL;
+    if (PyErr_Occurred() || get3_any(args[4], q) || get3_any(args[5], qd)) return NULL;
     Py_buffer view;
     if (PyObject_GetBuffer(args[1], &view, PyBUF_SIMPLE) < 0) return NULL;
     if (j < 0 || (j + 6) * (Py_ssize_t)sizeof(double) > view.len) {
