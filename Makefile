@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(PY) bench/tick_cost.py
 	$(PY) bench/max_rate.py --rates 1600,3200,4000,5000,6400
 	$(PY) bench/memory.py
+	$(PY) bench/interruptions.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache build common/*.so
