@@ -15,20 +15,19 @@ class Histogram:
         self.counts = [0] * (self.n_bins + 1)
         self.count = 0
         self.max = float("-inf")
-        self.min = float("inf")
+        self._inv = 1.0 / self.resolution
 
     def add(self, value: float) -> None:
-        i = int(value / self.resolution)
-        if i < 0:
-            i = 0
-        elif i > self.n_bins:
+        # three per control tick: kept to the fewest operations
+        i = int(value * self._inv)
+        if i > self.n_bins:
             i = self.n_bins
+        elif i < 0:
+            i = 0
         self.counts[i] += 1
         self.count += 1
         if value > self.max:
             self.max = value
-        if value < self.min:
-            self.min = value
 
     def percentile(self, p: float) -> float | None:
         if self.count == 0:
