@@ -39,12 +39,13 @@ async def run(rate: float, seconds: float, mode: str, phase: float = 0.0) -> dic
         from common.timerfd import PeriodicTimer
         timer = PeriodicTimer(period, phase)
 
-        def on_read():
+        def on_read():  # as the daemons' on_timer: the time at wake-up, then the timerfd read
             nonlocal missed
+            now = time.monotonic()
             n = timer.read()
             if n:
                 missed += n - 1
-                tick(time.monotonic())
+                tick(now)
         loop.add_reader(timer.fd, on_read)
         await done.wait()
         loop.remove_reader(timer.fd)

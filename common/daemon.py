@@ -470,12 +470,15 @@ class Daemon:
 
     # -- the tick ----------------------------------------------------------------
     def on_timer(self) -> None:
+        # the tick's time is taken at wake-up, before the timerfd read (a syscall whose
+        # duration varies): it is the time of the sample the control acts on
+        now = time.monotonic()
+        t_enter = time.perf_counter()
         n = self.timer.read() if self.timer is not None else 1
         if n == 0:
             return
         self.missed += n - 1
-        t_enter = time.perf_counter()
-        self.tick(time.monotonic())
+        self.tick(now)
         busy = time.perf_counter() - t_enter
         self.busy_hist.add(busy)
         if busy > 0.005:
