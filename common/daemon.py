@@ -462,7 +462,10 @@ class Daemon:
             if self.peer_addr is None:
                 self.delay_line.receive(now)  # nowhere to send yet: due datagrams are dropped
                 return
-        for d in self.delay_line.receive(now):
+        # what falls due before the middle of the next period leaves now: the injected delay
+        # is rounded to the nearest tick instead of up to the next one (a 500 ms delay is
+        # 500 ms +- half a period, not 500 ms plus half a period on average)
+        for d in self.delay_line.receive(now + 0.5 * self.period):
             try:
                 tr.sendto(d, self.peer_addr)
             except OSError:
@@ -473,11 +476,11 @@ class Daemon:
         # the tick's time is taken at wake-up, before the timerfd read (a syscall whose
         # duration varies): it is the time of the sample the control acts on
         now = time.monotonic()
-        t_enter = time.perf_counter()
         n = self.timer.read() if self.timer is not None else 1
         if n == 0:
             return
         self.missed += n - 1
+        t_enter = time.perf_counter()  # tick_busy_us: the loop body, from here
         self.tick(now)
         busy = time.perf_counter() - t_enter
         self.busy_hist.add(busy)
