@@ -41,6 +41,8 @@ def test_pair_runs_at_rate_and_free_motion_gives_no_feedback(tmp_path, delay):
         assert abs((s["ticks"] + s["missed_ticks"]) - 6400) < 0.03 * 6400
         assert s["rx"] > 0.5 * s["ticks"] and s["link_ups"] >= 1
         assert s["one_way_delay_ms"]["p50"] == pytest.approx(delay, abs=3.0)
+        if delay:  # released at the tick nearest its due time: under a tick (0.625 ms) from the delay
+            assert abs(s["one_way_delay_ms"]["p50"] - delay) < 0.45
     # the slave tracks master states that are `delay` old
     ages = [a for a in column(tmp_path / "slave.csv", "ref_age_ms") if not math.isnan(a)]
     assert statistics.median(ages) == pytest.approx(delay, abs=3.0)

@@ -12,7 +12,7 @@ import pytest
 from common.daemon import read_net
 from common.config import ConfigError, Section
 from common.timerfd import PeriodicTimer
-from daemons import ROOT, free_udp_port, start, summary
+from daemons import ROOT, free_udp_port, read_csv, start, summary
 
 
 @pytest.mark.parametrize("phase", [0.0, 0.5, 0.8])
@@ -83,3 +83,18 @@ def test_the_loop_runs_under_sched_fifo_and_its_trace_writer_does_not(tmp_path, 
     sm = summary(tmp_path, "slave")
     assert sm["rt_priority"] == priority
     assert sm["gc_frozen_objects"] > 10000  # config, model, tables: never walked by the GC
+
+
+def test_the_two_daemons_tick_half_a_period_apart(tmp_path):
+    """The phase grid end to end: the master's ticks at k periods of CLOCK_MONOTONIC, the slave's
+    half a period later (the daemons' `t` column is that clock)."""
+    mport, sport = free_udp_port(), free_udp_port()
+    s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml", "--duration", "2")
+    m = start("master", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml", "--duration", "2")
+    assert m.wait(30) == 0 and s.wait(30) == 0
+    period = 1 / 1600
+    for role, phase in (("master", 0.0), ("slave", 0.5)):
+        t = [row[0] for row in read_csv(tmp_path / f"{role}.csv")[1]]
+        # where in its period each tick started, as a fraction; woken just after the grid point
+        frac = sorted(((x / period - phase) % 1.0) for x in t)
+        assert statistics.median(frac) < 0.25, role
