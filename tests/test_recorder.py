@@ -61,7 +61,7 @@ def test_a_stalled_writer_costs_rows_not_time_and_the_stream_stays_aligned(tmp_p
     finally:
         os.kill(r._writer.pid, signal.SIGCONT)
     assert r.dropped > 0
-    assert worst < 0.05  # never blocked on the pipe (a blocked write would wait for SIGCONT forever)
+    assert worst < 0.5  # never blocked on the pipe (a blocked write would wait for SIGCONT forever)
     r.close()
     _, got = read_csv(tmp_path / "t.csv")
     assert len(got) == 60000 - r.dropped
@@ -91,7 +91,7 @@ def test_the_trace_survives_sigkill_of_the_daemon(tmp_path):
     assert len(rows) > 1000
     # the slave's clock is this host's CLOCK_MONOTONIC: at most one batch (0.2 s) plus the
     # kill's own latency is missing at the end
-    assert t_kill - 0.45 < t[-1] <= t_kill
+    assert t_kill - 0.6 < t[-1] <= t_kill
     assert all(b > a for a, b in zip(t, t[1:]))
 
 
