@@ -2,8 +2,9 @@
  * common/sim.py (SimulatedOmni._integrate) with the same arithmetic in the same order;
  * tests/test_sim.py holds the two equal.  Obstacles (joint walls, sponges) are evaluated
  * at every substep; a hand's torque, sampled once per control tick, comes in as a
- * constant external torque.  Parameters arrive as one flat float64 buffer built by
- * common/plant.py.  Optional: without it the Python step runs.
+ * constant external torque (hand_torque below is Operator.torque's arithmetic).
+ * Parameters arrive as one flat float64 buffer built by common/sim.py
+ * (_compiled_params).  Optional: without it the Python step runs.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
