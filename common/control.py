@@ -16,6 +16,7 @@ from functools import partial
 from typing import NamedTuple, Sequence
 
 from .dynamics import PhantomOmni, mass_and_bias
+from .messages import new as _new
 
 try:  # the optional compiled kernel (common/_ctc.c): the arithmetic of computed_torque_pd below
     from ._ctc import computed_torque_pd as _compiled_ctc
@@ -26,9 +27,6 @@ if os.environ.get("TELEOP_PURE_PYTHON"):
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
-# does): the generated __new__ is a Python-level call and costs twice as much.
-_new = tuple.__new__
 
 
 def _vec3(name: str, values: Sequence[float]) -> Vec3:
@@ -75,22 +73,28 @@ class Thresholds:
         return cls((math.radians(d1), math.radians(d2), math.radians(d3)))
 
 
-def computed_torque(model: PhantomOmni, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
-    """tau = M(q) u + C(q, q') q' + N(q), eq 13, with ``model`` as the hats."""
-    m11, m12, m13, m22, m23, m33, h1, h2, h3 = mass_and_bias(
-        model.params.k, q[1], q[2], qd[0], qd[1], qd[2], model.coriolis_form == "printed")
+def _torque(k: Sequence[float], printed: bool, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
+    m11, m12, m13, m22, m23, m33, h1, h2, h3 = mass_and_bias(k, q[1], q[2], qd[0], qd[1], qd[2], printed)
     u1, u2, u3 = u
     return (m11 * u1 + m12 * u2 + m13 * u3 + h1,
             m12 * u1 + m22 * u2 + m23 * u3 + h2,
             m13 * u1 + m23 * u2 + m33 * u3 + h3)
 
 
-def pd_acceleration(gains: Gains, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
-    """u = q''_ff + Kd e' + Kp e, eq 16."""
-    kp, kd = gains.kp, gains.kd
+def _pd(kp: Vec3, kd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
     return (qdd_ff[0] + kd[0] * ed[0] + kp[0] * e[0],
             qdd_ff[1] + kd[1] * ed[1] + kp[1] * e[1],
             qdd_ff[2] + kd[2] * ed[2] + kp[2] * e[2])
+
+
+def computed_torque(model: PhantomOmni, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
+    """tau = M(q) u + C(q, q') q' + N(q), eq 13, with ``model`` as the hats."""
+    return _torque(model.params.k, model.coriolis_form == "printed", q, qd, u)
+
+
+def pd_acceleration(gains: Gains, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
+    """u = q''_ff + Kd e' + Kp e, eq 16."""
+    return _pd(gains.kp, gains.kd, qdd_ff, e, ed)
 
 
 def computed_torque_pd(k: Sequence[float], printed: bool, kp: Vec3, kd: Vec3,
@@ -100,13 +104,7 @@ def computed_torque_pd(k: Sequence[float], printed: bool, kp: Vec3, kd: Vec3,
     The reference for the compiled kernel, which has the same arithmetic in the same
     order (tests/test_control.py holds the two equal).
     """
-    u1 = qdd_ff[0] + kd[0] * ed[0] + kp[0] * e[0]
-    u2 = qdd_ff[1] + kd[1] * ed[1] + kp[1] * e[1]
-    u3 = qdd_ff[2] + kd[2] * ed[2] + kp[2] * e[2]
-    m11, m12, m13, m22, m23, m33, h1, h2, h3 = mass_and_bias(k, q[1], q[2], qd[0], qd[1], qd[2], printed)
-    return (m11 * u1 + m12 * u2 + m13 * u3 + h1,
-            m12 * u1 + m22 * u2 + m23 * u3 + h2,
-            m13 * u1 + m23 * u2 + m33 * u3 + h3)
+    return _torque(k, printed, q, qd, _pd(kp, kd, qdd_ff, e, ed))
 
 
 def torque_kernel(model: PhantomOmni, gains: Gains, compiled: bool = True):

@@ -460,12 +460,9 @@ class Daemon:
             if now >= self._next_resolve:
                 self._resolve_peer(now)
             if self.peer_addr is None:
-                self.delay_line.receive(now)  # nowhere to send yet: due datagrams are dropped
+                self.delay_line.receive_at_tick(now, self.period)  # nowhere to send yet: due datagrams are dropped
                 return
-        # what falls due before the middle of the next period leaves now: the injected delay
-        # is rounded to the nearest tick instead of up to the next one (a 500 ms delay is
-        # 500 ms +- half a period, not 500 ms plus half a period on average)
-        for d in self.delay_line.receive(now + 0.5 * self.period):
+        for d in self.delay_line.receive_at_tick(now, self.period):
             try:
                 tr.sendto(d, self.peer_addr)
             except OSError:

@@ -73,17 +73,14 @@ class JointStateEstimator:
     def started(self) -> bool:
         return self._t is not None
 
-    def _gains_for(self, dt: float) -> tuple[float, float, float]:
-        # a fixed-rate loop sees the same dt up to rounding: reuse the gains then
-        if abs(dt - self._dt_cached) > 1e-9 * dt:
-            th = math.exp(-self.omega * dt)
-            one = 1.0 - th
-            alpha = 1.0 - th * th * th
-            beta = 1.5 * one * one * (1.0 + th) / dt
-            gamma = one * one * one / (dt * dt)  # 2 * (0.5 (1-th)^3) / dt^2
-            self._gains = (alpha, beta, gamma)
-            self._dt_cached = dt
-        return self._gains
+    def _set_gains(self, dt: float) -> None:
+        th = math.exp(-self.omega * dt)
+        one = 1.0 - th
+        alpha = 1.0 - th * th * th
+        beta = 1.5 * one * one * (1.0 + th) / dt
+        gamma = one * one * one / (dt * dt)  # 2 * (0.5 (1-th)^3) / dt^2
+        self._gains = (alpha, beta, gamma)
+        self._dt_cached = dt
 
     def update(self, q: Vec3, now: float) -> tuple[Vec3, Vec3, Vec3]:
         """Feed one sample taken at ``now`` (s); returns (q, q', q'') estimates."""
@@ -91,8 +88,8 @@ class JointStateEstimator:
         if t is not None and now > t:  # every tick but the first
             self._t = now
             dt = now - t
-            if abs(dt - self._dt_cached) > 1e-9 * dt:
-                self._gains_for(dt)
+            if abs(dt - self._dt_cached) > 1e-9 * dt:  # a fixed-rate loop sees one dt up to rounding
+                self._set_gains(dt)
             return self._step(self._x, self._v, self._a, q, dt, self._gains)
         x, v, a = self._x, self._v, self._a
         if t is None:

@@ -70,13 +70,12 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
     m_read, m_step, m_on = mdev.read, master.step, master.on_errors
     s_read, s_step, s_on = sdev.read, slave.step, slave.on_state
-    m2s_send, m2s_recv, s2m_send, s2m_recv = m2s.send, m2s.receive, s2m.send, s2m.receive
-    half = 0.5 * dt  # messages are taken at the tick nearest their due time, as in the daemons
+    m2s_send, m2s_recv, s2m_send, s2m_recv = m2s.send, m2s.receive_at_tick, s2m.send, s2m.receive_at_tick
     for i in range(n):
         t = i * dt
         # --- master tick
         reading = m_read(t)
-        for msg in s2m_recv(t + half):
+        for msg in s2m_recv(t, dt):
             m_on(msg, t)
         tau_h, state = m_step(t, reading.q)
         if not finite3(state.q):
@@ -86,7 +85,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         m2s_send(state, t)
         # --- slave tick
         sreading = s_read(t)
-        for msg in m2s_recv(t + half):
+        for msg in m2s_recv(t, dt):
             s_on(msg, t)
         tau_s, errors = s_step(t, sreading.q)
         if not command(sdev, tau_s, t):

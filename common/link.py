@@ -37,9 +37,8 @@ class DelayLine:
         self.burst_enter = float(burst_enter)
         self.burst_exit = float(burst_exit)
         self.outages = tuple((float(a), float(b)) for a, b in outages)
-        # without any loss model or jitter, send and receive take their short paths (every tick, both ways)
+        # without a loss model, send skips the draws (every tick, both ways)
         self._lossy = bool(self.loss or self.burst_enter or self.outages)
-        self._plain = not (self.jitter or self.reorder)
         self._in_burst = False
         self._t_first: float | None = None
         self._rng = random.Random(seed)
@@ -76,14 +75,7 @@ class DelayLine:
         if self._lossy and self._lost(now):
             self.dropped += 1
             return
-        if self._plain:
-            due = now + self.delay
-            if due < self._last_due:
-                due = self._last_due
-            self._last_due = due
-            self._fifo.append((due, item))
-        else:
-            self._enqueue(item, now)
+        self._enqueue(item, now)
         if self.duplicate and self._rng.random() < self.duplicate:
             self.duplicated += 1
             self._enqueue(item, now)
@@ -103,16 +95,22 @@ class DelayLine:
             self._fifo.append((due, item))
 
     def receive(self, now: float) -> list[Any]:
-        fifo = self._fifo
-        if not self._heap and (not fifo or fifo[0][0] > now):
-            return []
         out = []
+        fifo = self._fifo
         while fifo and fifo[0][0] <= now:
             out.append(fifo.popleft()[1])
         heap = self._heap
         while heap and heap[0][0] <= now:
             out.append(heapq.heappop(heap)[2])
         return out
+
+    def receive_at_tick(self, now: float, period: float) -> list[Any]:
+        """What a loop ticking every ``period`` takes at its tick ``now``: the items due before
+        the middle of the next period.  The delay is rounded to the nearest tick instead of up
+        to the next one, so a 500 ms delay is 500 ms +- half a period, not 500 ms plus half
+        a period on average (and exact multiples of the period do not come a tick late
+        when floating point puts the due time a hair after the tick)."""
+        return self.receive(now + 0.5 * period)
 
     def next_due(self) -> float | None:
         cands = []

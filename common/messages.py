@@ -10,6 +10,10 @@ from typing import NamedTuple
 
 Vec3 = tuple[float, float, float]
 
+# Named tuples built on the hot path go through ``new`` (tuple.__new__, what namedtuple's
+# _make does): the generated __new__ is a Python-level call and costs twice as much.
+new = tuple.__new__
+
 
 class MasterState(NamedTuple):
     """Master -> slave: the operator-side robot's state (Section 4)."""

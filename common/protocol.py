@@ -344,16 +344,14 @@ class Endpoint:
 
     def encode_state(self, m: MasterState, now: float) -> bytes:
         q, qd, qdd = m.q, m.qd, m.qdd
-        body = self._packer.pack([
-            VERSION, STATE, self.session, self.peer_session or 0, self._data_seq(m.seq), float(now), 0,
+        return self._seal(self._packer.pack([
+            VERSION, STATE, self.session, self._echo, self._data_seq(m.seq), float(now), 0,
             float(q[0]), float(q[1]), float(q[2]), float(qd[0]), float(qd[1]), float(qd[2]),
-            float(qdd[0]), float(qdd[1]), float(qdd[2])])
-        return body if self.key is None else self._seal(body)
+            float(qdd[0]), float(qdd[1]), float(qdd[2])]))
 
     def encode_errors(self, m: SlaveErrors, now: float) -> bytes:
         e, ed, edd = m.e, m.ed, m.edd
-        body = self._packer.pack([
-            VERSION, ERRORS, self.session, self.peer_session or 0, self._data_seq(m.seq), float(now), int(m.answers),
+        return self._seal(self._packer.pack([
+            VERSION, ERRORS, self.session, self._echo, self._data_seq(m.seq), float(now), int(m.answers),
             float(e[0]), float(e[1]), float(e[2]), float(ed[0]), float(ed[1]), float(ed[2]),
-            float(edd[0]), float(edd[1]), float(edd[2]), int(m.status)])
-        return body if self.key is None else self._seal(body)
+            float(edd[0]), float(edd[1]), float(edd[2]), int(m.status)]))

@@ -92,17 +92,14 @@ class TraceRecorder:
         return self._pipe is not None
 
     def add(self, row: tuple, now: float) -> None:
-        self._buf += self._pack(*row)
-        self.rows += 1
-        if self._next_flush is None:
-            self._next_flush = now + self.batch_s
-        elif now >= self._next_flush:
-            self.flush()
-            self._next_flush = now + self.batch_s
+        self._append(self._pack(*row), now)
 
     def add_row(self, now: float, row: tuple, last: float) -> None:
         """``add((now, *row, last), now)`` without building the joined tuple (the daemons' per-tick call)."""
-        self._buf += self._pack(now, *row, last)
+        self._append(self._pack(now, *row, last), now)
+
+    def _append(self, packed: bytes, now: float) -> None:
+        self._buf += packed
         self.rows += 1
         if self._next_flush is None:
             self._next_flush = now + self.batch_s

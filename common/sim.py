@@ -29,6 +29,7 @@ from typing import Protocol, Sequence
 
 from .dynamics import (HALF_PI, LINK_1, LINK_2, JointLimits, OmniParameters, PhantomOmni, tip_jacobian)
 from .hal import Device, DeviceError, JointReading, Lifecycle, Status
+from .messages import new as _new
 from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
@@ -245,9 +246,6 @@ except ImportError:  # pragma: no cover - exercised on machines without a compil
     _plant = None
 
 _ZERO = (0.0, 0.0, 0.0)
-# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
-# does): the generated __new__ is a Python-level call and costs twice as much.
-_new = tuple.__new__
 _MAX_OBST, _HEAD, _OBST = 16, 27, 13
 
 
@@ -359,14 +357,7 @@ class SimulatedOmni(Device):
         if hand is not None:
             # the hand is sampled once per control tick, exactly as in the Python step
             substeps = self.substeps
-            if n <= substeps:  # one control tick: the usual case
-                ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
-                out = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, ext, self.t, self.quantum)
-                self.t = out[0]
-                self.env_torque = ext
-                self.at_stop = out[2] != 0
-                return out[6]
-            while True:
+            while True:  # normally once: n is substeps at the control rate
                 chunk = n if n < substeps else substeps
                 ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
                 out = _plant.integrate(params, self.q, self.qd, chunk, self.h, self._tau, ext, self.t, self.quantum)
@@ -483,11 +474,6 @@ class SimulatedOmni(Device):
             self._tau = (0.0, 0.0, 0.0)
             self.applied = self._tau
             return Status.FAULT if self.state is Lifecycle.FAULT else Status.NOT_ACTIVE
-        t1, t2, t3 = tau
-        l1, l2, l3 = self.torque_limit
-        if -l1 <= t1 <= l1 and -l2 <= t2 <= l2 and -l3 <= t3 <= l3:  # Device.saturate's usual case, inline
-            self._tau = self.applied = (t1, t2, t3)
-            return Status.OK
         clipped, status = self.saturate(tau)
         self._tau = clipped
         self.applied = clipped

@@ -13,13 +13,10 @@ import math
 from .control import Gains, MasterLaw, SlaveLaw, Thresholds, ZERO3
 from .dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
-from .messages import MasterState, SlaveErrors
+from .messages import MasterState, SlaveErrors, new as _new
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
 
 Vec3 = tuple[float, float, float]
-# Named tuples built on the hot path go through tuple.__new__ (what namedtuple's _make
-# does): the generated __new__ is a Python-level call and costs twice as much.
-_new = tuple.__new__
 HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
 
 
@@ -34,7 +31,7 @@ def command(device, tau: Vec3, now: float) -> bool:
     Such a torque is replaced by zero and the device is disabled (the loop's answer to
     a fault it cannot explain).  Returns False when that happened.
     """
-    if math.isfinite(tau[0] + tau[1] + tau[2]):  # finite3, inline: this runs every tick
+    if finite3(tau):
         device.write(tau, now)
         return True
     device.write(ZERO3, now)
@@ -128,8 +125,7 @@ class SlaveCore:
             self.seq += 1
             return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
         self.limit_reason = None
-        if self.mode is not SlaveMode.TRACKING:  # (TRACKING, "state") -> TRACKING: no lookup every tick
-            self._event("state", now)
+        self._event("state", now)
         if self.mode is SlaveMode.TRACKING:
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             tau = out.tau
@@ -217,8 +213,7 @@ class MasterCore:
             self.unmatched += 1
             return False
         self.latest = msg
-        if self.mode is not MasterMode.FEEDBACK:  # (FEEDBACK, "link_up") -> FEEDBACK: no lookup every message
-            self._event("link_up", now)
+        self._event("link_up", now)
         return True
 
     def step(self, now: float, q: Vec3) -> tuple[Vec3, MasterState]:
