@@ -460,9 +460,9 @@ class Daemon:
             if now >= self._next_resolve:
                 self._resolve_peer(now)
             if self.peer_addr is None:
-                self.delay_line.receive_at_tick(now, self.period)  # nowhere to send yet: due datagrams are dropped
+                self.delay_line.receive(now, self.period)  # nowhere to send yet: due datagrams are dropped
                 return
-        for d in self.delay_line.receive_at_tick(now, self.period):
+        for d in self.delay_line.receive(now, self.period):
             try:
                 tr.sendto(d, self.peer_addr)
             except OSError:

@@ -70,7 +70,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
     m_read, m_step, m_on = mdev.read, master.step, master.on_errors
     s_read, s_step, s_on = sdev.read, slave.step, slave.on_state
-    m2s_send, m2s_recv, s2m_send, s2m_recv = m2s.send, m2s.receive_at_tick, s2m.send, s2m.receive_at_tick
+    m2s_send, m2s_recv, s2m_send, s2m_recv = m2s.send, m2s.receive, s2m.send, s2m.receive
     for i in range(n):
         t = i * dt
         # --- master tick

@@ -94,23 +94,22 @@ class DelayLine:
             self._last_due = due
             self._fifo.append((due, item))
 
-    def receive(self, now: float) -> list[Any]:
+    def receive(self, now: float, period: float = 0.0) -> list[Any]:
+        """The items due at ``now``.  A loop ticking every ``period`` passes it: it then takes
+        the items due before the middle of its next period, so the delay is rounded to the
+        nearest tick instead of up to the next one (a 500 ms delay is 500 ms +- half a
+        period, not 500 ms plus half a period on average, and exact multiples of the period
+        do not come a tick late when floating point puts the due time a hair after the tick).
+        """
+        limit = now + 0.5 * period
         out = []
         fifo = self._fifo
-        while fifo and fifo[0][0] <= now:
+        while fifo and fifo[0][0] <= limit:
             out.append(fifo.popleft()[1])
         heap = self._heap
-        while heap and heap[0][0] <= now:
+        while heap and heap[0][0] <= limit:
             out.append(heapq.heappop(heap)[2])
         return out
-
-    def receive_at_tick(self, now: float, period: float) -> list[Any]:
-        """What a loop ticking every ``period`` takes at its tick ``now``: the items due before
-        the middle of the next period.  The delay is rounded to the nearest tick instead of up
-        to the next one, so a 500 ms delay is 500 ms +- half a period, not 500 ms plus half
-        a period on average (and exact multiples of the period do not come a tick late
-        when floating point puts the due time a hair after the tick)."""
-        return self.receive(now + 0.5 * period)
 
     def next_due(self) -> float | None:
         cands = []
