@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test demo study bench clean
 
-$(STAMP): pyproject.toml setup.py common/_plant.c common/_ctc.c
+$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/omni.h
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
@@ -36,4 +36,4 @@ bench: $(STAMP)
 	$(PY) bench/interruptions.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build common/*.so
+	rm -rf $(VENV) out .pytest_cache build common/model/*.so

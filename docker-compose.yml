@@ -19,7 +19,7 @@ services:
     networks: [teleop]
     cap_add: [SYS_NICE]
     healthcheck:
-      test: ["CMD", "python", "-m", "common.health", "/out/slave.status.json", "--max-age", "3"]
+      test: ["CMD", "python", "-m", "common.runtime.health", "/out/slave.status.json", "--max-age", "3"]
       interval: 5s
       timeout: 3s
       retries: 3
@@ -38,7 +38,7 @@ services:
     networks: [teleop]
     cap_add: [SYS_NICE]
     healthcheck:
-      test: ["CMD", "python", "-m", "common.health", "/out/master.status.json", "--max-age", "3"]
+      test: ["CMD", "python", "-m", "common.runtime.health", "/out/master.status.json", "--max-age", "3"]
       interval: 5s
       timeout: 3s
       retries: 3

@@ -1,13 +1,16 @@
 # The compiled kernels are optional: without a C compiler the package still installs and
-# the same code runs in Python.  common/_plant.c is the simulator's physics step,
-# common/_ctc.c the control core's computed torque and tracking filter; tests hold each
-# equal to its Python reference.  -ffp-contract=off: no fused multiply-add where Python
-# rounds twice.
+# the same code runs in Python.  common/model/_plant.c is the simulator's physics step,
+# common/model/_control.c the control core's computed torque and tracking filter; both take
+# the model's formulas from common/model/omni.h, and tests hold each equal to its Python
+# reference.  -ffp-contract=off: no fused multiply-add where Python rounds twice.
 from setuptools import Extension, setup
 
 FLAGS = ["-O2", "-ffp-contract=off"]
+HEADERS = ["common/model/omni.h"]
 
 setup(ext_modules=[
-    Extension("common._plant", sources=["common/_plant.c"], optional=True, extra_compile_args=FLAGS),
-    Extension("common._ctc", sources=["common/_ctc.c"], optional=True, extra_compile_args=FLAGS),
+    Extension("common.model._plant", sources=["common/model/_plant.c"], depends=HEADERS,
+              include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
+    Extension("common.model._control", sources=["common/model/_control.c"], depends=HEADERS,
+              include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
 ])

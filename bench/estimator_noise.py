@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.estimation import FiniteDifference, JointStateEstimator  # noqa: E402
+from common.core.estimation import FiniteDifference, JointStateEstimator  # noqa: E402
 
 DT, QUANTUM, M11 = 1 / 1600, 4.0e-4, 3.4e-3
 

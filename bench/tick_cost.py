@@ -18,13 +18,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from common.daemon import Daemon, NetSettings  # noqa: E402
-from common.messages import MasterState  # noqa: E402
-from common.protocol import Endpoint  # noqa: E402
-from common.recorder import TraceRecorder  # noqa: E402
+from common.core.messages import MasterState  # noqa: E402
+from common.core.protocol import Endpoint  # noqa: E402
+from common.core.side import SlaveSide  # noqa: E402
+from common.runtime.daemon import Daemon  # noqa: E402
+from common.runtime.recorder import TraceRecorder  # noqa: E402
 from common.settings import load_scenario, load_side_config  # noqa: E402
-from master.daemon import MasterRole  # noqa: E402
-from slave.daemon import SlaveRole  # noqa: E402
+from common.settings.build import build_device, build_side  # noqa: E402
+from common.settings.cli import RunOptions  # noqa: E402
+from common.settings.network import NetSettings  # noqa: E402
+
+
+def make_side(cfg, sc):
+    return build_side(cfg, Endpoint(cfg.role), build_device(cfg, sc))
 
 DT = 1 / 1600
 
@@ -45,7 +51,7 @@ def main() -> None:
     mcfg = load_side_config(ROOT / "config/master.yaml", "master")
     scfg = load_side_config(ROOT / "config/slave.yaml", "slave")
     out = {}
-    roles = {"master": MasterRole(mcfg, sc), "slave": SlaveRole(scfg, sc)}
+    roles = {"master": make_side(mcfg, sc), "slave": make_side(scfg, sc)}
     for r in roles.values():
         r.device.configure()
         r.device.activate()
@@ -66,8 +72,8 @@ def main() -> None:
     out["control_law_master_eq25_active"] = timed(lambda: mlaw.compute((0.1, 0.5, 0.4), (0.1, 0.1, 0.1), (0, 0, 0),
                                                                        (0.2, 0.0, 0.0), (0, 0, 0), (0, 0, 0)))
     dev = s.device
-    dev.t = 100.0
-    dev.t_origin = 100.0
+    dev.sync_clock(100.0)
+    dev.start_scenario(100.0)
 
     def device_tick():
         t = tick_t()
@@ -88,15 +94,15 @@ def main() -> None:
             b.receive_datagram(d, 0.0)
         out[name] = timed(codec)
     tmp = Path(tempfile.mkdtemp())
-    rec = TraceRecorder(str(tmp / "r.csv"), ("t",) + SlaveRole.columns + ("link_ok",),
-                        ("%.6f",) + SlaveRole.formats + ("%d",))
+    rec = TraceRecorder(str(tmp / "r.csv"), ("t",) + SlaveSide.COLUMNS + ("link_ok",),
+                        ("%.6f",) + SlaveSide.FORMATS + ("%d",))
     row = (1.0,) + (0.1,) * 6 + (0,) + (0.1,) * 3 + (0, 0, 5) + (0.1,) * 3 + (500.0,) + (1,)
     out["recording_one_row"] = timed(lambda: rec.add(row, 1.0))
     rec.close()
     # whole loop bodies: the Daemon's tick with a real UDP socket, recording on
-    for role_name, cfg, role in (("master", mcfg, MasterRole(mcfg, sc)), ("slave", scfg, SlaveRole(scfg, sc))):
+    for role_name, cfg, role in (("master", mcfg, make_side(mcfg, sc)), ("slave", scfg, make_side(scfg, sc))):
         net = NetSettings(listen=("127.0.0.1", 0), peer=("127.0.0.1", 9))
-        d = Daemon(role_name, role, cfg, net, None, str(tmp / f"{role_name}.csv"), None)
+        d = Daemon(role, cfg, net, RunOptions(record=str(tmp / f"{role_name}.csv")))
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
 

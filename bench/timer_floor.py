@@ -12,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common.histogram import Histogram  # noqa: E402
+from common.runtime.histogram import Histogram  # noqa: E402
 
 
 async def run(rate: float, seconds: float, mode: str, phase: float = 0.0) -> dict:
@@ -36,7 +36,7 @@ async def run(rate: float, seconds: float, mode: str, phase: float = 0.0) -> dic
             done.set()
 
     if mode == "timerfd":
-        from common.timerfd import PeriodicTimer
+        from common.runtime.timerfd import PeriodicTimer
         timer = PeriodicTimer(period, phase)
 
         def on_read():  # as the daemons' on_timer: the time at wake-up, then the timerfd read

@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from common.experiment import run_virtual  # noqa: E402
+from common.experiments.virtual import run_virtual  # noqa: E402
 from common.settings import load_scenario, load_side_config  # noqa: E402
 
 

@@ -1,1 +1,1 @@
-"""The master daemon: the operator's Phantom Omni (``python -m master``)."""
+"""The master daemon: the operator's device.  Its logic is common.core.side.MasterSide."""

@@ -1,5 +1,13 @@
+"""``python -m master``, ``teleop-master``: the master daemon (common.runtime.main)."""
+
 import sys
 
-from master.daemon import main
+from common.runtime.main import run_daemon
 
-sys.exit(main())
+
+def main(argv=None) -> int:
+    return run_daemon("master", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

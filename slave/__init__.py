@@ -1,1 +1,1 @@
-"""The slave daemon: the remote Phantom Omni (``python -m slave``)."""
+"""The slave daemon: the remote device.  Its logic is common.core.side.SlaveSide."""

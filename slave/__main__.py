@@ -1,5 +1,13 @@
+"""``python -m slave``, ``teleop-slave``: the slave daemon (common.runtime.main)."""
+
 import sys
 
-from slave.daemon import main
+from common.runtime.main import run_daemon
 
-sys.exit(main())
+
+def main(argv=None) -> int:
+    return run_daemon("slave", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

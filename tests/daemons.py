@@ -57,3 +57,54 @@ def wait_for_file(path: Path, timeout: float = 10.0) -> None:
         if time.monotonic() > deadline:
             raise TimeoutError(path)
         time.sleep(0.05)
+
+
+class Relay:
+    """A UDP relay between the two daemons on loopback: the master's peer is ``to_slave_port``,
+    the slave's peer is ``to_master_port``.  ``tap(direction, data)`` ("m2s" or "s2m") sees
+    every datagram and returns what to forward (None: drop), so a test can copy, rewrite or
+    corrupt the traffic of a real session."""
+
+    def __init__(self, mport: int, sport: int, tap=None) -> None:
+        import threading
+        self.mport, self.sport = mport, sport
+        self.tap = tap or (lambda direction, data: data)
+        self.a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # faces the master
+        self.b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # faces the slave
+        for s in (self.a, self.b):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.1)
+        self.to_slave_port = self.a.getsockname()[1]
+        self.to_master_port = self.b.getsockname()[1]
+        self.stopped = False
+        self.threads = [threading.Thread(target=self._run, args=(self.a, self.b, sport, "m2s"), daemon=True),
+                        threading.Thread(target=self._run, args=(self.b, self.a, mport, "s2m"), daemon=True)]
+        for t in self.threads:
+            t.start()
+
+    def _run(self, rx: socket.socket, tx: socket.socket, port: int, direction: str) -> None:
+        while not self.stopped:
+            try:
+                data = rx.recvfrom(4096)[0]
+            except (socket.timeout, OSError):
+                continue
+            out = self.tap(direction, data)
+            if out is not None:
+                try:
+                    tx.sendto(out, ("127.0.0.1", port))
+                except OSError:
+                    pass
+
+    def close(self) -> None:
+        self.stopped = True
+        for t in self.threads:
+            t.join(timeout=2)
+        self.a.close()
+        self.b.close()
+
+
+def start_pair_through(relay: Relay, out: Path, *args: str, master_args=(), slave_args=()):
+    """Both daemons, each aimed at the relay instead of at the other."""
+    s = start("slave", out, relay.to_master_port, relay.sport, *args, *slave_args)
+    m = start("master", out, relay.mport, relay.to_slave_port, *args, *master_args)
+    return m, s

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from common.daemon import build_parser, load
+from common.settings.cli import build_parser, load
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
@@ -45,7 +45,7 @@ def test_every_command_and_flag_exists_and_the_cli_accepts_it(role, env):
     cwd = os.getcwd()
     os.chdir(ROOT)
     try:
-        cfg, net, scenario = load(args, role)
+        cfg, net, scenario, _ = load(args, role)
     finally:
         os.chdir(cwd)
     assert net.listen == ("0.0.0.0", 47001 if role == "master" else 47002)
@@ -59,13 +59,13 @@ def test_every_command_and_flag_exists_and_the_cli_accepts_it(role, env):
 def test_healthcheck_runs_a_module_that_exists(tmp_path):
     for svc in COMPOSE["services"].values():
         test = svc["healthcheck"]["test"]
-        assert test[:4] == ["CMD", "python", "-m", "common.health"]
-        assert (ROOT / "common" / "health.py").exists()
+        assert test[:4] == ["CMD", "python", "-m", "common.runtime.health"]
+        assert (ROOT / "common" / "runtime" / "health.py").exists()
     import json
     import time
     st = tmp_path / "s.json"
     st.write_text(json.dumps({"role": "slave", "wall_time": time.time(), "ticks": 5, "link": "up"}))
-    from common.health import main
+    from common.runtime.health import main
     assert main([str(st), "--max-age", "3"]) == 0
     st.write_text(json.dumps({"role": "slave", "wall_time": time.time() - 10}))
     assert main([str(st), "--max-age", "3"]) == 1

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from common.config import ConfigError
+from common.settings.reader import ConfigError
 from common.settings import load_scenario, load_side_config
 
 GOOD_SCENARIO = """
@@ -95,13 +95,13 @@ def test_missing_and_non_yaml_files(tmp_path):
 
 def test_cli_exits_2_with_one_line_naming_file_and_field(tmp_path):
     p = write(tmp_path, "master.yaml", "control: {kp: [400, -1, 400]}\n")
-    r = subprocess.run([sys.executable, "-m", "common.experiment", "--scenario", "config/scenarios/free.yaml",
+    r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", "config/scenarios/free.yaml",
                         "--master-config", str(p), "--out", str(tmp_path / "out")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1
     assert str(p) in lines[0] and "control.kp[1]" in lines[0]
-    r = subprocess.run([sys.executable, "-m", "common.experiment", "--scenario", str(tmp_path / "missing.yaml"),
+    r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", str(tmp_path / "missing.yaml"),
                         "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "missing.yaml" in r.stderr and "Traceback" not in r.stderr

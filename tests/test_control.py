@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from common.control import (CTCController, Gains, MasterLaw, SlaveLaw, Thresholds, computed_torque)
-from common.dynamics import OmniParameters, PhantomOmni
-from common.sim import SimulatedOmni
+from common.core.control import (CTCController, Gains, MasterLaw, SlaveLaw, Thresholds, computed_torque)
+from common.model.dynamics import OmniParameters, PhantomOmni
+from common.hal.sim.plant import SimulatedOmni
 
 MODEL = PhantomOmni()
 GAINS = Gains((400.0, 400.0, 400.0), (40.0, 40.0, 40.0))
@@ -119,7 +119,7 @@ def test_ctc_tracks_a_reference_on_the_simulated_device_with_model_error():
 def test_compiled_torque_kernel_equals_the_python_reference():
     import random
 
-    from common import control
+    from common.core import control
 
     if control._compiled_ctc is None:
         pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")

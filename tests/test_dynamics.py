@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from common.dynamics import (JointLimits, OmniParameters, PhantomOmni, bias_terms, mass_and_bias,
+from common.model.dynamics import (JointLimits, OmniParameters, PhantomOmni, bias_terms, mass_and_bias,
                              mass_matrix6)
 
 MODEL = PhantomOmni()
@@ -142,12 +142,26 @@ def test_inverse_dynamics_at_rest_is_gravity_and_inverts_forward_dynamics():
         assert np.allclose(MODEL.inverse_dynamics(q, qd, qdd), tau, atol=1e-12)
 
 
-def test_fused_kernel_equals_the_separate_ones():
+def _eq5_as_printed(k, q2, q3):
+    """Eq 5 written as the paper prints it, independently of mass_and_bias's rewriting."""
+    m11 = k[0] + k[1] * np.cos(2 * q2) + k[2] * np.cos(2 * q3) + k[3] * np.cos(q2) * np.sin(q3)
+    return np.array([[m11, k[4] * np.sin(q2), 0.0],
+                     [k[4] * np.sin(q2), k[5], -0.5 * k[3] * np.sin(q2 - q3)],
+                     [0.0, -0.5 * k[3] * np.sin(q2 - q3), k[6]]])
+
+
+def test_the_one_definition_of_m_and_h_matches_eq_5_and_the_matrix_c():
     for printed in (False, True):
+        model = PhantomOmni(coriolis_form="printed" if printed else "christoffel")
         for q, qd in STATES[:300]:
-            fused = mass_and_bias(MODEL.k, q[1], q[2], *qd, printed=printed)
-            sep = mass_matrix6(MODEL.k, q[1], q[2]) + bias_terms(MODEL.k, q[1], q[2], *qd, printed=printed)
-            assert np.allclose(fused, sep, rtol=1e-12, atol=1e-15)
+            mb = mass_and_bias(MODEL.k, q[1], q[2], *qd, printed=printed)
+            m11, m12, m13, m22, m23, m33 = mb[:6]
+            M = np.array([[m11, m12, m13], [m12, m22, m23], [m13, m23, m33]])
+            assert np.allclose(M, _eq5_as_printed(MODEL.k, q[1], q[2]), rtol=1e-12, atol=1e-15)
+            h = model.coriolis(q, qd) @ np.asarray(qd) + model.gravity(q)
+            assert np.allclose(mb[6:], h, rtol=1e-12, atol=1e-15)
+            assert mass_matrix6(MODEL.k, q[1], q[2]) == mb[:6]
+            assert bias_terms(MODEL.k, q[1], q[2], *qd, printed=printed) == mb[6:]
 
 
 def test_energy_is_conserved_without_torque_or_friction():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from common.estimation import FiniteDifference, JointStateEstimator
+from common.core.estimation import FiniteDifference, JointStateEstimator
 
 QUANTUM = 4.0e-4
 DT = 1 / 1600
@@ -66,7 +66,7 @@ def test_first_sample_starts_at_rest_and_bad_bandwidth_is_refused():
 def test_compiled_tracking_step_equals_the_python_reference():
     import random
 
-    from common import estimation
+    from common.core import estimation
 
     if estimation._compiled_step is None:
         pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")

@@ -9,8 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from common.experiment import TRACE_COLUMNS, run_virtual, write_trace
-from common.metrics import intervals
+from common.experiments.trace import TRACE_COLUMNS, write_trace
+from common.experiments.virtual import run_virtual
+from common.experiments.metrics import intervals
 from common.settings import load_scenario, load_side_config
 
 MASTER = load_side_config("config/master.yaml", "master")
@@ -126,7 +127,7 @@ def test_cli_writes_trace_and_summary(tmp_path):
     sc = tmp_path / "short.yaml"
     sc.write_text(open("config/scenarios/free.yaml").read().replace("duration_s: 40", "duration_s: 2"))
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "common.experiment", "--scenario", str(sc), "--delay-ms", "500",
+    r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", str(sc), "--delay-ms", "500",
                         "--mode", "virtual", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     header = (out / "trace.csv").read_text().splitlines()[0].split(",")

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait
+from daemons import ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait
 
 FREE = "config/scenarios/free.yaml"
 LIMIT = 0.35 + 1e-9
@@ -165,8 +165,11 @@ def test_a_master_with_the_wrong_key_never_moves_the_slave(tmp_path):
     s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", ka)
     m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", kb)
     assert wait(m, 30) == 0 and wait(s, 30) == 0
-    ss = summary(tmp_path, "slave")
-    assert ss["rejected_by_reason"].get("mac", 0) > 1000 and ss["rx_accepted"] == 0
+    ss, ms = summary(tmp_path, "slave"), summary(tmp_path, "master")
+    # each side refuses the other's HELLOs (10 a second), so neither is ever bound and the
+    # master never sends a STATE: nothing but HELLOs crosses, all refused
+    assert ss["rejected_by_reason"].get("mac", 0) >= 15 and ss["rx_accepted"] == 0
+    assert ms["rejected_by_reason"].get("mac", 0) >= 15 and ms["rx_accepted"] == 0
     assert set(column(tmp_path / "slave.csv", "link_ok")) == {0.0}
     assert set(column(tmp_path / "slave.csv", "mode")) == {3.0}
     a, b = _q_s(base / "slave.csv"), _q_s(tmp_path / "slave.csv")
@@ -176,30 +179,18 @@ def test_a_master_with_the_wrong_key_never_moves_the_slave(tmp_path):
 
 def test_a_replayed_session_never_moves_the_slave(tmp_path):
     key = _hex_key(tmp_path / "k.key")
-    # record a real session: a master and a slave, and a tap that copies what the master sends
-    tap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    tap.bind(("127.0.0.1", 0))
-    tap.settimeout(0.2)
-    tport = tap.getsockname()[1]
+    # record a real session: a master and a slave through a relay that copies what the master sends
     rec_dir = tmp_path / "recorded"
     rec_dir.mkdir()
-    mport, sport = free_udp_port(), free_udp_port()
-    s0 = start("slave", rec_dir, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", key)
-    m0 = start("master", rec_dir, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", key,
-               "--duplicate", "0.0")
-    # the master talks to the slave; meanwhile copy its datagrams by pointing a second master-side socket? no:
-    # sniff by relaying is not needed: record what arrives at the tap from a master aimed at the tap
-    assert wait(m0, 30) == 0 and wait(s0, 30) == 0
-    m1 = start("master", rec_dir, free_udp_port(), tport, "--scenario", FREE, "--duration", "2", "--key-file", key)
     recorded = []
-    deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and m1.poll() is None:
-        try:
-            recorded.append(tap.recvfrom(2048)[0])
-        except socket.timeout:
-            pass
-    m1.wait(timeout=10)
-    tap.close()
+    relay = Relay(free_udp_port(), free_udp_port(),
+                  tap=lambda direction, data: recorded.append(data) or data if direction == "m2s" else data)
+    m0, s0 = start_pair_through(relay, rec_dir, "--scenario", FREE, "--duration", "3", "--key-file", key)
+    try:
+        assert wait(m0, 30) == 0 and wait(s0, 30) == 0
+    finally:
+        relay.close()
+    assert summary(rec_dir, "slave")["rx_accepted"] > 1000  # the recorded session was a real one
     assert len(recorded) > 1000
     # replay it into a fresh slave, twice over
     mport, sport = free_udp_port(), free_udp_port()

@@ -1,6 +1,6 @@
 import numpy as np
 
-from common.histogram import Histogram
+from common.runtime.histogram import Histogram
 
 
 def test_percentiles_match_numpy_within_a_bin():

@@ -2,7 +2,7 @@
 
 import pytest
 
-from common.link import DelayLine
+from common.core.delay import DelayLine
 
 
 def test_fixed_delay_delivers_exactly_when_due_in_order():

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from common.hal import DeviceError, Lifecycle, Status, make_device
-from common.openhaptics import (HD_CALIBRATION_NEEDS_MANUAL_INPUT, HD_CALIBRATION_NEEDS_UPDATE,
+from common.hal.device import DeviceError, Lifecycle, Status, make_device
+from common.hal.openhaptics import (HD_CALIBRATION_NEEDS_MANUAL_INPUT, HD_CALIBRATION_NEEDS_UPDATE,
                                 HD_CALIBRATION_OK, OpenHapticsOmni)
 
 SRC = Path(__file__).parent / "fake_hd" / "fake_hd.c"

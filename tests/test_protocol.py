@@ -6,9 +6,10 @@ import msgpack
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from common.messages import MasterState, SlaveErrors
-from common.protocol import (BYE, ERRORS, HELLO, LINK_TRANSITIONS, MAX_DATAGRAM, STATE, VERSION, Endpoint,
-                             ErrorsReceived, Link, LinkDown, LinkUp, PeerBye, PeerHello, Rejected, StateReceived)
+from common.core.messages import MasterState, SlaveErrors
+from common.core.protocol import (BYE, ERRORS, HELLO, LINK_TRANSITIONS, MAX_DATAGRAM, STATE, VERSION, Endpoint,
+                             ErrorsReceived, Link, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession, Rejected,
+                                  StateReceived)
 
 Z = (0.0, 0.0, 0.0)
 
@@ -31,7 +32,7 @@ def pair(**kw):
 
 def test_state_and_errors_round_trip_with_answer_matching():
     m, s = pair()
-    s.link = Link.WAITING  # the bound HELLO raised it; check that data raises it too
+    assert s.link is Link.WAITING  # HELLOs bind but never raise the link: data does
     evs = s.receive_datagram(m.encode_state(state(1), 10.0), 10.002)
     assert isinstance(evs[0], LinkUp) and evs[0].session == m.session
     got = evs[1]
@@ -108,7 +109,7 @@ def test_link_goes_down_on_silence_and_comes_back():
     m, s = pair(link_timeout_s=0.05)
     s.receive_datagram(m.encode_state(state(1), 0.0), 0.0)
     m.receive_datagram(s.encode_errors(errors(1, 1), 0.0), 0.0)
-    assert m.link_ok(0.04) and m.poll(0.04) == []
+    assert m.link_ok(0.04) and not m.poll(0.04)
     assert not m.link_ok(0.06)
     assert m.poll(0.06) == [LinkDown("no valid datagram for 50 ms")] and m.link is Link.DOWN
     evs = m.receive_datagram(s.encode_errors(errors(2, 1), 0.07), 0.07)
@@ -129,13 +130,28 @@ def test_peer_restart_resets_the_sequence_window_and_bye_closes():
     assert s.link is Link.CLOSED and not s.link_ok(2.0)
 
 
-def test_hello_brings_the_link_up_only_when_it_echoes_our_session():
+def test_hello_binds_the_sessions_and_only_data_brings_the_link_up():
     m, s = Endpoint("master"), Endpoint("slave")
+    assert not m.bound
     evs = m.receive_datagram(s.encode_hello(0.0), 0.0)  # s has not heard m yet
-    assert evs == [PeerHello(s.session, False)] and m.link is Link.WAITING
+    assert evs == [PeerSession(s.session, False), PeerHello(s.session, False)] and m.link is Link.WAITING
+    assert m.bound and m.hello_due(0.0) is not None  # answered at once: one round trip, not a hello period
     s.receive_datagram(m.encode_hello(0.0), 0.0)
     evs = m.receive_datagram(s.encode_hello(0.1), 0.1)
-    assert [type(e) for e in evs] == [LinkUp, PeerHello] and m.link_ok(0.1)
+    assert evs == [PeerHello(s.session, True)] and m.link is Link.WAITING and not m.link_ok(0.1)
+    # under a long delay the link comes up with the first data, and no watchdog ran before it
+    assert m.poll(0.6) == () and m.link is Link.WAITING
+    evs = m.receive_datagram(s.encode_errors(errors(1, 1), 0.6), 1.1)
+    assert isinstance(evs[0], LinkUp) and m.link_ok(1.1)
+
+
+def test_hellos_are_sent_at_start_every_interval_until_data_flows_and_not_after():
+    m, s = pair(hello_interval_s=0.1, link_timeout_s=0.3)
+    assert m.hello_due(0.0) is not None
+    assert m.hello_due(0.05) is None and m.hello_due(0.1) is not None
+    m.receive_datagram(s.encode_errors(errors(1, 1), 0.15), 0.15)
+    assert m.link_ok(0.2) and m.hello_due(0.2) is None and m.hello_due(0.35) is None
+    assert m.poll(0.5) and m.hello_due(0.5) is not None  # link down: hellos again
 
 
 def test_wrong_key_and_missing_mac_are_refused_before_parsing():

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from common.recorder import TraceRecorder
+from common.runtime.recorder import TraceRecorder
 from daemons import free_udp_port, read_csv, start
 
 COLUMNS = ("t", "x", "n", "flag")

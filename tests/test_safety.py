@@ -4,12 +4,12 @@ import math
 
 import pytest
 
-from common.control import Gains, Thresholds
-from common.dynamics import PhantomOmni
-from common.messages import MasterState, SlaveErrors
-from common.safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
-from common.sim import SimulatedOmni
-from common.teleop import MasterCore, SlaveCore, command
+from common.core.control import Gains, Thresholds
+from common.model.dynamics import PhantomOmni
+from common.core.messages import MasterState, SlaveErrors
+from common.core.safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
+from common.hal.sim.plant import SimulatedOmni
+from common.core.cores import MasterCore, SlaveCore, command
 
 DT = 1 / 1600
 GAINS = Gains((400.0,) * 3, (40.0,) * 3)

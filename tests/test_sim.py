@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from common.dynamics import PhantomOmni, tip_position
-from common.hal import TRANSITIONS, DeviceError, Lifecycle, Status, make_device
-from common.motion import ReferenceMotion
-from common.sim import HandImpedance, JointWall, Obstacles, Operator, SimulatedOmni, Sponge
+from common.model.dynamics import PhantomOmni, tip_position
+from common.hal.device import TRANSITIONS, DeviceError, Lifecycle, Status, make_device
+from common.hal.sim.motion import ReferenceMotion
+from common.hal.sim.environment import HandImpedance, JointWall, Obstacles, Operator, Sponge
+from common.hal.sim.plant import SimulatedOmni
 
 DT = 1 / 1600
 
@@ -167,7 +168,7 @@ def test_inlined_step_matches_the_model_forward_dynamics():
             d = active(plant=plant, q0=q0, viscous=(0, 0, 0), coulomb=(0, 0, 0), encoder_quantum=0.0)
             d.qd = list(qd0)
             d.write(tuple(tau), 0.0)
-            d._step()
+            d.read(d.h)  # one physics step
             expected = qd0 + d.h * plant.forward_dynamics(q0, qd0, tau)
             assert np.allclose(d.qd, expected, rtol=1e-10, atol=1e-13)
 
@@ -193,7 +194,7 @@ def test_motion_is_smooth_across_waypoints():
 @pytest.mark.parametrize("env_kind", ["obstacles", "operator", "none"])
 def test_compiled_step_equals_the_python_step(env_kind):
     import os
-    from common import sim
+    from common.hal.sim import plant as sim
     if sim._plant is None:
         pytest.skip("the compiled step was not built here (no C compiler when the package was installed)")
     if os.environ.get("TELEOP_PURE_PYTHON"):

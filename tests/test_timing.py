@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from common.daemon import read_net
-from common.config import ConfigError, Section
-from common.timerfd import PeriodicTimer
+from common.settings.network import read_net
+from common.settings.reader import ConfigError, Section
+from common.runtime.timerfd import PeriodicTimer
 from daemons import ROOT, free_udp_port, read_csv, start, summary
 
 

@@ -1,0 +1,237 @@
+"""The master and slave control cores: estimation + law + message bookkeeping, no I/O.
+
+Both daemons and the virtual-time runner drive exactly these objects:
+``step(now, q_measured)`` once per tick and ``on_*`` for each message that
+arrived.  They return torques and messages; the caller owns the device and the
+link.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .control import Gains, MasterLaw, SlaveLaw, Thresholds, ZERO3
+from ..model.dynamics import PhantomOmni, gravity3
+from .estimation import JointStateEstimator
+from .messages import MasterState, SlaveErrors, new as _new
+from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
+
+Vec3 = tuple[float, float, float]
+HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
+
+
+def finite3(v: Vec3) -> bool:
+    # a NaN or an infinity anywhere makes the sum non-finite (inf - inf is NaN)
+    return math.isfinite(v[0] + v[1] + v[2])
+
+
+def command(device, tau: Vec3, now: float) -> bool:
+    """Write ``tau`` to ``device``; a non-finite torque never reaches it.
+
+    Such a torque is replaced by zero and the device is disabled (the loop's answer to
+    a fault it cannot explain).  Returns False when that happened.
+    """
+    if finite3(tau):
+        device.write(tau, now)
+        return True
+    device.write(ZERO3, now)
+    if device.enabled:
+        device.deactivate()
+    return False
+
+
+class SlaveCore:
+    """Slave: eq 24 on the latest master state, inside the safety states of ``common.safety``."""
+
+    def __init__(self, model: PhantomOmni, gains: Gains, bandwidth_hz: float,
+                 hold_damping: Vec3 = (0.01, 0.01, 0.005), safety: SafetySettings | None = None) -> None:
+        self.model = model
+        self.law = SlaveLaw(model, gains)
+        self.estimator = JointStateEstimator(bandwidth_hz)
+        self.hold_damping = hold_damping
+        self.safety = safety or SafetySettings()
+        self.latest: MasterState | None = None
+        self.seq = 0
+        self.mode = SlaveMode.WAITING
+        self.stale = 0
+        self.last: tuple[Vec3, Vec3, Vec3] = (ZERO3, ZERO3, ZERO3)
+        self.e: Vec3 = ZERO3
+        self.transitions: list[tuple[float, str, str, str]] = []  # (t, from, event, to), for logs and tests
+        self._ref: list[float] | None = None
+        self._t_resume = 0.0
+        self._t_prev: float | None = None
+        self._tripped_until = -math.inf
+        self.limit_reason: str | None = None
+        # the joint ranges widened by the safety margin, computed once: checked every tick
+        lim, mg = model.limits, self.safety.range_margin
+        self._range = (lim.lower[0] - mg, lim.lower[1] - mg, lim.lower[2] - mg,
+                       lim.upper[0] + mg, lim.upper[1] + mg, lim.upper[2] + mg,
+                       lim.elbow_lower - mg, lim.elbow_upper + mg)
+
+    def _event(self, event: str, now: float) -> None:
+        new = SLAVE_TRANSITIONS[(self.mode, event)]
+        if new is not self.mode:
+            self.transitions.append((now, self.mode.name, event, new.name))
+            if new is SlaveMode.RESUMING:
+                self._ref = list(self.last[0])
+                self._t_resume = now
+            self.mode = new
+
+    def on_state(self, msg: MasterState, now: float) -> bool:
+        """Take a master state; older than the one held means stale: dropped, counted."""
+        if self.latest is not None and msg.seq <= self.latest.seq:
+            self.stale += 1
+            return False
+        self.latest = msg
+        return True
+
+    def link_lost(self, now: float) -> None:
+        """The link went down (or the peer left or restarted): hold, forget the master's state."""
+        self.latest = None
+        self._event("link_lost", now)
+
+    def _hold_torque(self, qs: Vec3, qsd: Vec3) -> Vec3:
+        g = gravity3(self.model.params.k, qs[1], qs[2])
+        d = self.hold_damping
+        return (g[0] - d[0] * qsd[0], g[1] - d[1] * qsd[1], g[2] - d[2] * qsd[2])
+
+    def _limits_ok(self, qs: Vec3, qsd: Vec3) -> str | None:
+        v = self.safety.max_speed
+        if not (-v <= qsd[0] <= v and -v <= qsd[1] <= v and -v <= qsd[2] <= v):
+            return f"joint speed over {v} rad/s"
+        lo1, lo2, lo3, hi1, hi2, hi3, elo, ehi = self._range
+        if not (lo1 <= qs[0] <= hi1 and lo2 <= qs[1] <= hi2 and lo3 <= qs[2] <= hi3 and elo <= qs[2] - qs[1] <= ehi):
+            return "outside the joint range"
+        return None
+
+    def step(self, now: float, q: Vec3) -> tuple[Vec3, SlaveErrors | None]:
+        self.last = est = self.estimator.update(q, now)
+        qs, qsd, qsdd = est
+        dt = now - self._t_prev if self._t_prev is not None else 0.0
+        self._t_prev = now
+        reason = self._limits_ok(qs, qsd)
+        if reason is not None:
+            if self.limit_reason is None:
+                self.limit_reason = reason
+            self._tripped_until = now + self.safety.quiet_s
+            self._event("limit", now)
+        m = self.latest
+        if m is None or now < self._tripped_until:
+            hold = self._hold_torque(qs, qsd)
+            if m is None:
+                return hold, None
+            out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+            self.e = out.e
+            self.seq += 1
+            return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
+        self.limit_reason = None
+        self._event("state", now)
+        if self.mode is SlaveMode.TRACKING:
+            out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+            tau = out.tau
+        else:
+            tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
+        self.e = out.e
+        self.seq += 1
+        return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
+
+    def _resume(self, now: float, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
+        """Walk a reference from the slave's pose to the master's; blend the torque in.
+
+        r' = q_m' + sat(lambda (q_m - r), v): the reference moves with the master plus a
+        correction towards it of at most ``resume_speed``, so it converges exponentially
+        (1/lambda = 0.25 s) without ever closing in faster than v, and hands over to eq 24
+        with matching position and velocity.
+        """
+        sf = self.safety
+        ref = self._ref if self._ref is not None else list(qs)
+        v, lam = sf.resume_speed, 4.0
+        rd = [0.0, 0.0, 0.0]
+        far = False
+        for i in range(3):
+            corr = lam * (m.q[i] - ref[i])
+            if corr > v:
+                corr = v
+            elif corr < -v:
+                corr = -v
+            rd[i] = m.qd[i] + corr
+            ref[i] += rd[i] * dt
+            if abs(m.q[i] - ref[i]) > sf.caught_up:
+                far = True
+        self._ref = ref
+        alpha = min(1.0, (now - self._t_resume) / sf.ramp_s)
+        if not far and alpha >= 1.0:
+            self._event("caught_up", now)
+            out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+            return out.tau, out
+        target = self.law.compute((ref[0], ref[1], ref[2]), (rd[0], rd[1], rd[2]), m.qdd, qs, qsd, qsdd)
+        hold = self._hold_torque(qs, qsd)
+        tau = tuple(h + alpha * (t - h) for h, t in zip(hold, target.tau))
+        # the errors sent are against the master's state, flagged RESUMING: the master gives no feedback on them
+        out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+        return tau, out
+
+
+class MasterCore:
+    """Master: eq 25 from the slave's errors; zero without the link, ramped back in after it."""
+
+    def __init__(self, model: PhantomOmni, gains: Gains, thresholds: Thresholds, bandwidth_hz: float,
+                 slave_accel: str = "zero", safety: SafetySettings | None = None) -> None:
+        self.law = MasterLaw(model, gains, thresholds, slave_accel)
+        self.estimator = JointStateEstimator(bandwidth_hz)
+        self.safety = safety or SafetySettings()
+        self.seq = 0
+        self._qdd_hist: list[Vec3 | None] = [None] * HISTORY
+        self.latest: SlaveErrors | None = None
+        self.stale = 0
+        self.unmatched = 0
+        self.e: Vec3 = ZERO3
+        self.active = (False, False, False)
+        self.last: tuple[Vec3, Vec3, Vec3] = (ZERO3, ZERO3, ZERO3)
+        self.mode = MasterMode.WAITING
+        self.transitions: list[tuple[float, str, str, str]] = []
+        self._t_link_up = -math.inf
+
+    def _event(self, event: str, now: float) -> None:
+        new = MASTER_TRANSITIONS[(self.mode, event)]
+        if new is not self.mode:
+            self.transitions.append((now, self.mode.name, event, new.name))
+            if new is MasterMode.FEEDBACK:
+                self._t_link_up = now
+            self.mode = new
+
+    def link_lost(self, now: float) -> None:
+        self.latest = None
+        self._event("link_lost", now)
+
+    def on_errors(self, msg: SlaveErrors, now: float) -> bool:
+        """Take the slave's errors; stale ones and answers to unknown states are dropped."""
+        if self.latest is not None and msg.answers <= self.latest.answers:
+            self.stale += 1
+            return False
+        if msg.answers > self.seq or msg.answers <= self.seq - HISTORY or msg.answers < 1:
+            self.unmatched += 1
+            return False
+        self.latest = msg
+        self._event("link_up", now)
+        return True
+
+    def step(self, now: float, q: Vec3) -> tuple[Vec3, MasterState]:
+        self.last = est = self.estimator.update(q, now)
+        qm, qmd, qmdd = est
+        err = self.latest
+        if err is None or err.status != SlaveMode.TRACKING:
+            tau = ZERO3
+            self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3
+            self.active = (False, False, False)
+        else:
+            qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
+            out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
+            tau, self.e, self.active = out.tau, out.e, out.active
+            alpha = (now - self._t_link_up) / self.safety.ramp_s
+            if alpha < 1.0:
+                a = max(0.0, alpha)
+                tau = (tau[0] * a, tau[1] * a, tau[2] * a)
+        self.seq += 1
+        self._qdd_hist[self.seq % HISTORY] = qmdd
+        return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd))

@@ -1,0 +1,274 @@
+"""The side: one object per role that runs one tick of that role, the same everywhere.
+
+A side owns a control core (``cores``), a protocol endpoint (``protocol``) and a device
+(any backend of ``common.hal``).  It opens no socket and reads no clock: the caller
+passes ``now`` and carries bytes.  Two calls make up its whole life:
+
+* ``receive_datagram(data, now)``: one datagram from the peer, through the endpoint's
+  checks into the core (the daemons call it when a datagram arrives, the virtual runner
+  when its delay line releases one);
+* ``tick(now)``: the per-tick sequence, written once for both roles, in this order:
+  link watchdog, device read, a non-finite reading refused, link guard, core step,
+  guarded write (a non-finite torque never reaches the device), datagrams out (data
+  only once the endpoint is bound, hellos when the endpoint says so), trace row.
+  It returns the datagrams to send; ``row()`` is the tick's trace row (``COLUMNS``),
+  built only when asked for, and ``link_ok`` says whether the link was up.
+
+The daemons (``common.runtime.daemon``) and the virtual runner
+(``common.experiments.virtual``) drive exactly these objects, so a virtual run passes
+every message through the same encoder and decoder as the wire.
+"""
+
+from __future__ import annotations
+
+import logging
+from math import isfinite
+from typing import Callable
+
+from .cores import MasterCore, SlaveCore, command
+from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, StateReceived
+
+ZERO = (0.0, 0.0, 0.0)
+NAN = float("nan")
+NOT_STARTED = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
+
+
+class Side:
+    """What both roles share; ``MasterSide`` and ``SlaveSide`` fill in the role."""
+
+    role = ""
+    COLUMNS: tuple[str, ...] = ()
+    FORMATS: tuple[str, ...] = ()
+
+    def __init__(self, core: MasterCore | SlaveCore, endpoint: Endpoint, device,
+                 log: logging.Logger | None = None) -> None:
+        self.core = core
+        self.endpoint = endpoint
+        self.device = device
+        self.log = log or logging.getLogger(f"teleop.{self.role}")
+        self.link_ok = False
+        self._last: tuple = ((NAN, NAN, NAN), None, 0.0, False)  # (q, message, now, readable) of the last tick
+        self.link_ups = 0
+        self.link_downs = 0
+        self.faults = 0
+        self.fault_log: list[str] = []
+        """The first faults, one line each, for summaries."""
+        self.observe_delay: Callable[[float], None] | None = None
+        """Called with each accepted message's one-way delay (the daemon's telemetry)."""
+        self._first_tick = True
+        self._logged_transitions = 0
+
+    # -- datagrams in ------------------------------------------------------------------
+    def receive_datagram(self, data: bytes, now: float) -> None:
+        for ev in self.endpoint.receive_datagram(data, now):
+            t = type(ev)
+            if t is StateReceived or t is ErrorsReceived:
+                if self.observe_delay is not None:
+                    self.observe_delay(ev.delay)
+                self._take(ev.msg, now)
+            elif t is PeerSession:
+                if ev.restarted:
+                    self.log.warning("peer restarted (new session %x): tracking resets", ev.session)
+                    self.core.link_lost(now)
+                else:
+                    self.log.info("peer session %x", ev.session)
+            elif t is PeerBye:
+                self.log.info("peer said bye: link closed, device to its safe state")
+                self.core.link_lost(now)
+
+    def _take(self, msg, now: float) -> None:
+        raise NotImplementedError
+
+    # -- the tick ------------------------------------------------------------------------
+    def tick(self, now: float) -> list[bytes]:
+        ep = self.endpoint
+        core = self.core
+        for ev in ep.poll(now):
+            if type(ev) is LinkDown:
+                self.log.warning("link down: %s; device to its safe state", ev.reason)
+                core.link_lost(now)
+        link_ok = ep.link_ok(now)
+        if link_ok is not self.link_ok:
+            self._link_changed(link_ok)
+        dev = self.device
+        if self._first_tick:
+            self._first_tick = False
+            dev.sync_clock(now)
+            self._started(now)
+        if self._waiting_for_link and link_ok:
+            self._link_first_up(now)
+        q = dev.read(now).q
+        out: list[bytes] = []
+        if not isfinite(q[0] + q[1] + q[2]):  # a NaN or an infinity anywhere (inf - inf is NaN)
+            dev.write(ZERO, now)
+            self._last = (q, None, now, False)
+            msg = None
+        else:
+            if not link_ok and core.latest is not None:
+                core.link_lost(now)
+            tau, msg = core.step(now, q)
+            if not command(dev, tau, now):
+                self._fault(tau, now)
+            if len(core.transitions) > self._logged_transitions:
+                self._log_transitions()
+            self._last = (q, msg, now, True)
+            if msg is not None and ep.peer_session is not None:  # bound: the peer will accept it
+                out.append(self._encode(msg, now))
+        hello = ep.hello_due(now)
+        if hello is not None:
+            out.append(hello)
+        return out
+
+    def _link_changed(self, link_ok: bool) -> None:
+        if link_ok:
+            self.link_ups += 1
+            self.log.info("link up")
+        else:
+            self.link_downs += 1
+        self.link_ok = link_ok
+
+    def _fault(self, tau, now: float) -> None:
+        self.faults += 1
+        if len(self.fault_log) < 100:
+            self.fault_log.append(f"t={now:.4f}: {self.role} non-finite torque; zero torque, device disabled")
+        if self.faults == 1 or self.faults % 1000 == 0:
+            self.log.error("non-finite torque %s: zero torque, device disabled (faults so far: %d)",
+                           tau, self.faults)
+
+    def row(self) -> tuple:
+        """The trace row of the last tick (``COLUMNS``)."""
+        q, msg, now, readable = self._last
+        return self._row(q, msg, now) if readable else self._row_unreadable(q)
+
+    def _log_transitions(self) -> None:
+        tr = self.core.transitions
+        for (_, a, ev, b) in tr[self._logged_transitions:]:
+            why = getattr(self.core, "limit_reason", None) if ev == "limit" else None
+            self.log.info("%s: %s -> %s on %s%s", self.role, a, b, ev, f" ({why})" if why else "")
+        self._logged_transitions = len(tr)
+        if len(tr) > 1000:  # keep memory flat on a flapping link
+            del tr[:500]
+            self._logged_transitions = len(tr)
+
+    # -- role hooks ----------------------------------------------------------------------
+    _waiting_for_link = False
+    """True while the role waits for the link's first coming up (``_link_first_up``)."""
+
+    def _started(self, now: float) -> None:
+        pass
+
+    def _link_first_up(self, now: float) -> None:
+        pass
+
+    def _encode(self, msg, now: float) -> bytes:
+        raise NotImplementedError
+
+    def _row(self, q, msg, now: float) -> tuple:
+        raise NotImplementedError
+
+    def _row_unreadable(self, q) -> tuple:
+        raise NotImplementedError
+
+    def summary(self) -> dict:
+        dev = self.device
+        return {"core_stale": self.core.stale, "faults": self.faults, "device": dev.name,
+                "physics_step": dev.kernel, "link_ups": self.link_ups, "link_downs": self.link_downs}
+
+
+class MasterSide(Side):
+    """Master: read the operator's device, send its state, feed back eq 25 from the slave's errors.
+
+    Safe state until the link is up, and whenever it is down: zero torque.  A simulated
+    operator starts its script when the link first comes up (``script_start="link_up"``,
+    the daemons: a person starts once the slave follows) or at the first tick
+    (``"first_tick"``, the virtual runner, whose traces count time from there).
+    """
+
+    role = "master"
+    COLUMNS = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
+               "script_t", "seq", "answers", "mode")
+    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d")
+
+    def __init__(self, core: MasterCore, endpoint: Endpoint, device, log: logging.Logger | None = None,
+                 script_start: str = "link_up") -> None:
+        if script_start not in ("link_up", "first_tick"):
+            raise ValueError(f"script_start must be link_up or first_tick, got {script_start!r}")
+        super().__init__(core, endpoint, device, log)
+        self.script_start = script_start
+        self.script_started: float | None = None
+        # the simulated operator holds its start pose until its script starts
+        device.start_scenario(NOT_STARTED)
+
+    def _take(self, msg, now: float) -> None:
+        self.core.on_errors(msg, now)
+
+    def _started(self, now: float) -> None:
+        if self.script_start == "first_tick":
+            self._link_first_up(now)
+        else:
+            self._waiting_for_link = True
+
+    def _link_first_up(self, now: float) -> None:
+        self._waiting_for_link = False
+        self.script_started = now
+        self.device.start_scenario(now)
+
+    def _encode(self, msg, now: float) -> bytes:
+        return self.endpoint.encode_state(msg, now)
+
+    def _row(self, q, state, now: float) -> tuple:
+        core = self.core
+        e = core.e
+        applied = self.device.applied
+        latest = core.latest
+        script_t = now - self.script_started if self.script_started is not None else -1.0
+        return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
+                state.seq, latest.answers if latest is not None else 0, int(core.mode))
+
+    def _row_unreadable(self, q) -> tuple:
+        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode))
+
+    def summary(self) -> dict:
+        return {**super().summary(), "core_unmatched": self.core.unmatched, "script_started": self.script_started}
+
+
+class SlaveSide(Side):
+    """Slave: track the master's state with eq 24 and send back the errors.
+
+    Safe state until the link is up and whenever it is down: hold (gravity compensation
+    with damping).  ``q_ref*`` in the row is the master position tracked this tick and
+    ``ref_age_ms`` how old it is on this host's clock, so the delay is visible per tick.
+    """
+
+    role = "slave"
+    COLUMNS = ("q_s1", "q_s2", "q_s3", "tau_s1", "tau_s2", "tau_s3", "contact", "e_s1", "e_s2", "e_s3",
+               "contact_mask", "mode", "answers", "q_ref1", "q_ref2", "q_ref3", "ref_age_ms")
+    FORMATS = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f",)
+
+    def _take(self, msg, now: float) -> None:
+        self.core.on_state(msg, now)
+
+    def _started(self, now: float) -> None:
+        self.device.start_scenario(now)  # the obstacles' clock
+
+    def _encode(self, msg, now: float) -> bytes:
+        return self.endpoint.encode_errors(msg, now)
+
+    def _row(self, q, errors, now: float) -> tuple:
+        core = self.core
+        dev = self.device
+        applied = dev.applied
+        e = core.e if errors is not None else ZERO
+        ref = core.latest
+        if ref is not None:
+            r1, r2, r3 = ref.q
+            age = (now - ref.t_send) * 1000.0
+        else:
+            r1 = r2 = r3 = age = NAN
+        mask = dev.contact_mask
+        return (q[0], q[1], q[2], applied[0], applied[1], applied[2], int(mask != 0),
+                e[0], e[1], e[2], mask, int(core.mode),
+                errors.answers if errors is not None else 0, r1, r2, r3, age)
+
+    def _row_unreadable(self, q) -> tuple:
+        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0, int(self.core.mode), 0, NAN, NAN, NAN, NAN)

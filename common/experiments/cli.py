@@ -1,0 +1,82 @@
+"""``teleop-experiment``: run a scenario with the master and slave sides.
+
+``--mode virtual`` runs both sides in one process on a simulated link in virtual time
+(``common.experiments.virtual``): deterministic, the same inputs give the same trace
+byte for byte.  ``--mode realtime`` runs the two daemons as processes over loopback UDP
+(``common.experiments.realtime``).  The delay is applied each way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from pathlib import Path
+
+from ..settings.network import read_net
+from ..settings.reader import EXIT_CONFIG, ConfigError
+from ..settings.scenario import MAX_DELAY_MS, load_scenario
+from ..settings.side import load_side_config
+from .trace import write_summary, write_trace
+
+log = logging.getLogger("teleop.experiment")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="teleop-experiment", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", required=True, help="scenario YAML (config/scenarios/*.yaml)")
+    p.add_argument("--delay-ms", type=float, default=None,
+                   help="injected delay each way in ms (default: the scenario's delay_ms)")
+    p.add_argument("--mode", choices=("virtual", "realtime"), default="virtual")
+    p.add_argument("--out", required=True, help="output directory for trace.csv and summary.json")
+    p.add_argument("--master-config", default="config/master.yaml")
+    p.add_argument("--slave-config", default="config/slave.yaml")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--ports", default="47001,47002", help="realtime mode: master,slave UDP ports on loopback")
+    p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.delay_ms is not None and not (0.0 <= args.delay_ms <= MAX_DELAY_MS and math.isfinite(args.delay_ms)):
+        print(f"teleop-experiment: --delay-ms must be within 0..{MAX_DELAY_MS:g}, got {args.delay_ms}",
+              file=sys.stderr)
+        return EXIT_CONFIG
+    try:
+        scenario = load_scenario(args.scenario)
+        mcfg = load_side_config(args.master_config, "master")
+        scfg = load_side_config(args.slave_config, "slave")
+        for cfg in (mcfg, scfg):
+            read_net(cfg.extra.get("network"), cfg.role, cfg.path)
+        if args.mode == "realtime":
+            from .realtime import run_realtime
+            return run_realtime(args, scenario, mcfg, scfg)
+        if mcfg.backend != "simulated" or scfg.backend != "simulated":
+            raise ConfigError(mcfg.path if mcfg.backend != "simulated" else scfg.path, "device.backend",
+                              "virtual mode needs the simulated backend")
+        from .virtual import run_virtual
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        log.info("virtual run of %s, delay %.0f ms each way", scenario.name,
+                 scenario.delay_ms if args.delay_ms is None else args.delay_ms)
+        res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty())
+    except ConfigError as exc:
+        print(f"teleop-experiment: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    write_trace(out / "trace.csv", res.trace)
+    write_summary(out / "summary.json", res.summary)
+    if not args.no_figures:
+        from .plot import plot_dir
+        plot_dir(out)
+    for f in res.summary["faults"]:
+        log.error("%s", f)
+    log.info("%d ticks in %.2f s wall (%.1fx real time); wrote %s", res.summary["ticks"], res.wall_s,
+             res.summary["speed_x_realtime"] or 0.0, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""``teleop-experiment --mode realtime``: both daemons as processes on loopback, traces merged.
+
+The merged ``DIR/trace.csv`` has the columns of virtual mode, ``t`` counted from the
+moment the master's simulated operator started its script (the link came up);
+each master row is paired with the slave row nearest in time (both daemons run
+on this host's monotonic clock).  ``DIR/summary.json`` holds the same figures of
+merit as virtual mode plus both daemons' own summaries.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ..settings.reader import EXIT_CONFIG
+from .metrics import summarize
+from .trace import merge_traces, write_summary, write_trace
+
+STARTUP_MARGIN_S = 3.0
+
+
+def run_realtime(args, scenario, mcfg, scfg) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    delay = scenario.delay_ms if args.delay_ms is None else args.delay_ms
+    try:
+        mport, sport = (int(x) for x in args.ports.split(","))
+    except ValueError:
+        print(f"teleop-experiment: --ports must be two integers MASTER,SLAVE, got {args.ports!r}", file=sys.stderr)
+        return EXIT_CONFIG
+    duration = scenario.duration_s + STARTUP_MARGIN_S
+    common = ["--scenario", args.scenario, "--delay-ms", str(delay), "--duration", str(duration)]
+    procs = {}
+    logs = {}
+    for role, cfg, listen, peer in (("slave", args.slave_config, sport, mport), ("master", args.master_config, mport, sport)):
+        logs[role] = open(out / f"{role}.log", "w")
+        cmd = [sys.executable, "-m", role, "--config", cfg, "--listen", f"127.0.0.1:{listen}",
+               "--peer", f"127.0.0.1:{peer}", "--record", str(out / f"{role}.csv"),
+               "--summary-json", str(out / f"{role}.json")] + common
+        procs[role] = subprocess.Popen(cmd, stdout=logs[role], stderr=subprocess.STDOUT)
+    t0 = time.monotonic()
+    try:
+        while any(p.poll() is None for p in procs.values()):
+            el = time.monotonic() - t0
+            if not args.quiet and sys.stderr.isatty():
+                frac = min(1.0, el / duration)
+                sys.stderr.write(f"\r[{'#' * int(frac * 30):<30}] {el:5.1f}/{duration:.0f} s")
+                sys.stderr.flush()
+            if el > duration + 30:
+                for p in procs.values():
+                    p.send_signal(signal.SIGTERM)
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        for p in procs.values():
+            p.send_signal(signal.SIGTERM)
+        for p in procs.values():
+            p.wait(timeout=10)
+    finally:
+        for f in logs.values():
+            f.close()
+    if not args.quiet and sys.stderr.isatty():
+        sys.stderr.write("\n")
+    codes = {r: p.returncode for r, p in procs.items()}
+    if any(codes.values()):
+        for role, code in codes.items():
+            if code:
+                tail = (out / f"{role}.log").read_text().strip().splitlines()[-1:] or [""]
+                print(f"teleop-experiment: the {role} daemon exited with {code}: {tail[0]}", file=sys.stderr)
+        return 1
+    trace = merge_traces(out / "master.csv", out / "slave.csv")
+    trace = trace[trace[:, 0] <= scenario.duration_s]
+    write_trace(out / "trace.csv", trace)
+    summary = summarize(trace[:, 0], trace[:, 7:10], trace[:, 16:19], trace[:, 19], mcfg.thresholds.eps,
+                        back_delay_s=delay / 1000.0, startup_s=scenario.startup_s)
+    daemons = {r: json.loads((out / f"{r}.json").read_text()) for r in procs}
+    summary.update({"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay,
+                    "rate_hz": mcfg.rate_hz, "ticks": int(len(trace)), "duration_s": scenario.duration_s,
+                    "daemons": daemons, "startup_s": scenario.startup_s})
+    write_summary(out / "summary.json", summary)
+    if not args.no_figures:
+        from .plot import plot_dir
+        plot_dir(out)
+    print(f"wrote {out / 'trace.csv'} and {out / 'summary.json'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,138 @@
+"""``teleop-study``: the delay study of Section 5.1 in one command.
+
+Runs a scenario (paper.yaml by default) at 0 ms and at 500 ms each way, virtual or
+realtime, and writes DIR/delay_0ms/ and DIR/delay_500ms/ (trace, summary, figures)
+and DIR/report.md: tracking errors per joint in free motion and in contact, t_e per
+contact episode and joint at both delays, tau_h in free motion, and the paper's
+claims of Section 5.1 checked in numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from ..settings.reader import EXIT_CONFIG
+
+
+def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) -> int:
+    cmd = [sys.executable, "-m", "common.experiments.cli", "--scenario", scenario, "--mode", mode,
+           "--delay-ms", str(delay), "--out", str(out)] + extra
+    return subprocess.call(cmd)
+
+
+def _fmt(v, digits=2) -> str:
+    return "–" if v is None else f"{v:.{digits}f}"
+
+
+def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
+    sums = {d: json.loads((p / "summary.json").read_text()) for d, p in dirs.items()}
+    d0, d5 = sorted(sums)
+    s0, s5 = sums[d0], sums[d5]
+    lines = [f"# Delay study: `{scenario}`, {mode} mode", "",
+             f"Two runs of the same scenario, {d0:g} ms and {d5:g} ms of added delay each way "
+             f"(round trip {2 * d5:g} ms). Figures: `delay_{int(d0)}ms/joint*.png`, `delay_{int(d5)}ms/joint*.png`.", ""]
+    lines += ["## Tracking error |e_m| per joint (degrees)", "",
+              f"| joint | threshold | free rms, {d0:g} ms | free max, {d0:g} ms | contact rms, {d0:g} ms | contact max, {d0:g} ms "
+              f"| free rms, {d5:g} ms | free max, {d5:g} ms | contact rms, {d5:g} ms | contact max, {d5:g} ms |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for j in (1, 2, 3):
+        a, b = s0["joints"][f"joint{j}"], s5["joints"][f"joint{j}"]
+        lines.append(f"| {j} | {a['threshold_deg']:g} | {_fmt(a['free']['rms_deg'])} | {_fmt(a['free']['max_abs_deg'])} | "
+                     f"{_fmt(a['contact']['rms_deg'])} | {_fmt(a['contact']['max_abs_deg'])} | {_fmt(b['free']['rms_deg'])} | "
+                     f"{_fmt(b['free']['max_abs_deg'])} | {_fmt(b['contact']['rms_deg'])} | {_fmt(b['contact']['max_abs_deg'])} |")
+    lines += ["", "## t_e per episode: error past the threshold until back under it (s)", "",
+              f"| joint | episode | start ({d0:g} ms) | t_e ({d0:g} ms) | start ({d5:g} ms) | t_e ({d5:g} ms) | ratio |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    ratios = []
+    for j in (1, 2, 3):
+        e0 = s0["joints"][f"joint{j}"]["episodes"]
+        e5 = s5["joints"][f"joint{j}"]["episodes"]
+        for k in range(max(len(e0), len(e5))):
+            a = e0[k] if k < len(e0) else None
+            b = e5[k] if k < len(e5) else None
+            r = b["t_e_s"] / a["t_e_s"] if a and b and a["t_e_s"] > 0 else None
+            if r is not None:
+                ratios.append(r)
+            lines.append(f"| {j} | {k + 1} | {_fmt(a and a['start_s'])} | {_fmt(a and a['t_e_s'])} | "
+                         f"{_fmt(b and b['start_s'])} | {_fmt(b and b['t_e_s'])} | {_fmt(r)} |")
+    lines += ["", "## Feedback torque tau_h in free motion", "",
+              f"| joint | ticks with tau_h != 0, free ({d0:g} ms) | same ({d5:g} ms) | max |tau_h| overall, N·m ({d0:g} / {d5:g} ms) |",
+              "| --- | --- | --- | --- |"]
+    for j in (1, 2, 3):
+        a, b = s0["joints"][f"joint{j}"], s5["joints"][f"joint{j}"]
+        lines.append(f"| {j} | {a['tau_h_free_nonzero_ticks']} | {b['tau_h_free_nonzero_ticks']} | "
+                     f"{a['tau_h_max_abs_nm']:.3f} / {b['tau_h_max_abs_nm']:.3f} |")
+    # the claims of Section 5.1
+    free_zero = all(s["joints"][f"joint{j}"]["tau_h_free_nonzero_ticks"] == 0 for s in (s0, s5) for j in (1, 2, 3))
+    onsets, extra_lag = [], []
+
+    def contact_lag(summary, start):
+        # time from the slave's last contact onset before this episode to the episode's start
+        before = [c["start_s"] for c in summary["contacts"] if c["start_s"] <= start]
+        return start - max(before) if before else None
+
+    for j in (1, 2, 3):
+        e0 = s0["joints"][f"joint{j}"]["episodes"]
+        e5 = s5["joints"][f"joint{j}"]["episodes"]
+        for a, b in zip(e0, e5):
+            onsets.append(b["start_s"] - a["start_s"])
+            l0, l5 = contact_lag(s0, a["start_s"]), contact_lag(s5, b["start_s"])
+            if l0 is not None and l5 is not None:
+                extra_lag.append(l5 - l0)
+    worst_ratio = max((max(r, 1 / r) for r in ratios), default=None)
+    lines += ["", "## The paper's claims (Section 5.1), checked", "",
+              f"* *No torque is applied to the master while no obstacle is met* — {'holds' if free_zero else 'does NOT hold'}: "
+              f"tau_h is exactly 0 at every tick of free motion at both delays." if free_zero else
+              "* *No torque is applied to the master while no obstacle is met* — does NOT hold (see the table).",
+              f"* *The master's torque comes later under delay* — each feedback episode starts "
+              f"{_fmt(min(onsets) if onsets else None)}–{_fmt(max(onsets) if onsets else None)} s later at {d5:g} ms than at {d0:g} ms: "
+              f"the forward delay brings the slave to the obstacle {d5 / 1000:g} s later and the return delay brings its error back "
+              f"another {d5 / 1000:g} s later. Counted from the slave's contact, the master's feedback starts "
+              f"{_fmt(min(extra_lag) if extra_lag else None)}–{_fmt(max(extra_lag) if extra_lag else None)} s later than at "
+              f"{d0:g} ms (the return delay is {d5 / 1000:g} s).",
+              f"* *The added delay has no obvious effect on t_e* — t_e at {d5:g} ms is within a factor "
+              f"{_fmt(worst_ratio)} of t_e at {d0:g} ms over {len(ratios)} episodes"
+              + (" (criterion: 1.5)." if worst_ratio is not None else "."),
+              "* *The slave follows the master in free motion* — max |e_m| in free motion "
+              + ", ".join(f"joint {j}: {_fmt(max(s0['joints'][f'joint{j}']['free']['max_abs_deg'] or 0, s5['joints'][f'joint{j}']['free']['max_abs_deg'] or 0))}°" for j in (1, 2, 3))
+              + " (the paper reports about [2, 6, 6]°).", ""]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="teleop-study", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="config/scenarios/paper.yaml")
+    p.add_argument("--mode", choices=("virtual", "realtime"), default="virtual")
+    p.add_argument("--out", default="out/study")
+    p.add_argument("--delays", default="0,500", help="two delays each way, ms")
+    p.add_argument("--master-config", default="config/master.yaml")
+    p.add_argument("--slave-config", default="config/slave.yaml")
+    args = p.parse_args(argv)
+    try:
+        delays = [float(x) for x in args.delays.split(",")]
+        assert len(delays) == 2
+    except (ValueError, AssertionError):
+        print(f"teleop-study: --delays must be two numbers like 0,500; got {args.delays!r}", file=sys.stderr)
+        return EXIT_CONFIG
+    out = Path(args.out)
+    dirs = {}
+    for i, d in enumerate(delays):
+        sub = out / f"delay_{int(d)}ms"
+        print(f"[{i + 1}/2] {args.mode} run at {d:g} ms each way -> {sub}", file=sys.stderr)
+        rc = _run(args.mode, args.scenario, d, sub, ["--master-config", args.master_config,
+                                                      "--slave-config", args.slave_config])
+        if rc != 0:
+            return rc
+        dirs[d] = sub
+    report = build_report(dirs, args.scenario, args.mode)
+    (out / "report.md").write_text(report)
+    print(f"wrote {out / 'report.md'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

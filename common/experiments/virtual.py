@@ -1,0 +1,134 @@
+"""The virtual runner: both sides in one process, on a simulated link, in virtual time.
+
+It drives the same ``Side`` objects as the daemons (``common.core.side``): every tick,
+the master side's tick, its datagrams into the master->slave delay line, the datagrams
+that line releases into the slave side, the slave side's tick, and the same back.  Every
+message therefore goes through the endpoints' encoder and decoder, the bytes of the wire
+(about two datagrams a tick).  Deterministic: fixed sessions, a seeded link, time
+``i / rate``; the same inputs give the same trace byte for byte.
+
+The delay is applied each way (the paper's 500 ms case is 500 ms master->slave and
+500 ms slave->master).  The handshake (one HELLO each way) happens before t = 0 with no
+delay, so data flows from the first tick as in the paper's runs; the operator starts its
+script at t = 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.delay import DelayLine
+from ..core.protocol import Endpoint
+from ..settings.build import build_device, build_side
+from ..settings.network import read_net
+from ..settings.reader import ConfigError
+from ..settings.scenario import Scenario
+from ..settings.side import SideConfig
+from .metrics import summarize
+from .trace import TRACE_COLUMNS
+
+# fixed sessions: a virtual run is reproducible to the byte, datagrams included
+MASTER_SESSION, SLAVE_SESSION = 0x6D61737465720001, 0x736C617665720001
+
+
+@dataclass
+class RunResult:
+    trace: np.ndarray
+    summary: dict
+    wall_s: float
+
+
+def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
+    net = read_net(cfg.extra.get("network"), cfg.role, cfg.path)
+    return Endpoint(cfg.role, session=MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION,
+                    link_timeout_s=net.link_timeout_ms / 1000.0, max_age_s=delay_s + 0.05,
+                    hello_interval_s=net.hello_interval_ms / 1000.0)
+
+
+def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
+                delay_ms: float | None = None, progress: bool = False) -> RunResult:
+    if master_cfg.rate_hz != slave_cfg.rate_hz:
+        raise ConfigError(slave_cfg.path, "rate_hz",
+                          f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
+    rate = master_cfg.rate_hz
+    dt = 1.0 / rate
+    delay_s = (scenario.delay_ms if delay_ms is None else delay_ms) / 1000.0
+    n = int(round(scenario.duration_s * rate))
+    quiet = logging.getLogger("teleop.virtual")
+    quiet.setLevel(logging.WARNING)  # the sides' transitions are in the trace; faults still show
+    master = build_side(master_cfg, _endpoint(master_cfg, delay_s), build_device(master_cfg, scenario),
+                        quiet.getChild("master"), script_start="first_tick")
+    slave = build_side(slave_cfg, _endpoint(slave_cfg, delay_s), build_device(slave_cfg, scenario),
+                       quiet.getChild("slave"))
+    mdev, sdev = master.device, slave.device
+    for dev in (mdev, sdev):
+        dev.configure()
+        dev.activate()
+    # the handshake, before t = 0 and without delay
+    slave.receive_datagram(master.endpoint.encode_hello(-dt), -dt)
+    master.receive_datagram(slave.endpoint.encode_hello(-dt), -dt)
+    m2s, s2m = DelayLine(delay_s), DelayLine(delay_s)
+
+    rows = bytearray()
+    pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
+    wall0 = time.perf_counter()
+    next_report = wall0 + 1.0
+    # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
+    m_tick, m_recv, s_tick, s_recv = master.tick, master.receive_datagram, slave.tick, slave.receive_datagram
+    m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive
+    m_true, s_true = mdev.true_position, sdev.true_position
+    mcore, score = master.core, slave.core
+    for i in range(n):
+        t = i * dt
+        for d in s2m_out(t, dt):
+            m_recv(d, t)
+        for d in m_tick(t):
+            m2s_send(d, t)
+        for d in m2s_out(t, dt):
+            s_recv(d, t)
+        for d in s_tick(t):
+            s2m_send(d, t)
+        em, es = mcore.e, score.e
+        ta, th = sdev.applied, mdev.applied
+        mask = sdev.contact_mask
+        rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask)
+        if progress and (i & 1023) == 0:
+            now = time.perf_counter()
+            if now >= next_report:
+                next_report = now + 1.0
+                _progress(i, n)
+    if progress:
+        _progress(n, n)
+        sys.stderr.write("\n")
+    wall = time.perf_counter() - wall0
+    rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS)).copy()
+    summary = summarize(rec[:, 0], rec[:, 7:10], rec[:, 16:19], rec[:, 19],
+                        master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)
+    mc, sc = master.endpoint.counters, slave.endpoint.counters
+    summary.update({
+        "scenario": scenario.name, "mode": "virtual", "delay_ms_each_way": delay_s * 1000.0,
+        "rate_hz": rate, "ticks": n, "duration_s": scenario.duration_s,
+        "wall_s": round(wall, 3), "speed_x_realtime": round(scenario.duration_s / wall, 2) if wall > 0 else None,
+        "faults": master.fault_log + slave.fault_log, "startup_s": scenario.startup_s,
+        "master_stale": mcore.stale, "slave_stale": score.stale, "physics_step": sdev.kernel,
+        "wire": {"master_tx": mc.tx, "master_rx_accepted": mc.rx_accepted, "master_rx_rejected": mc.rx_rejected,
+                 "slave_tx": sc.tx, "slave_rx_accepted": sc.rx_accepted, "slave_rx_rejected": sc.rx_rejected,
+                 "datagrams_per_tick": round((mc.rx + sc.rx) / n, 4) if n else 0.0},
+    })
+    for dev in (mdev, sdev):
+        dev.shutdown()
+    return RunResult(rec, summary, wall)
+
+
+def _progress(i: int, n: int) -> None:
+    width = 30
+    frac = i / n if n else 1.0
+    bar = "#" * int(frac * width)
+    sys.stderr.write(f"\r[{bar:<{width}}] {frac * 100:5.1f}%  tick {i}/{n}")
+    sys.stderr.flush()

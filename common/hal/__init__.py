@@ -1,0 +1,10 @@
+"""Layer 1, the hardware-abstraction layer: the device interface and lifecycle every backend
+implements (``device``), a registry that imports a backend only when it is asked for by
+name, and the backends: ``sim`` (a simulated Phantom Omni and its environment) and
+``openhaptics`` (libHD).  Imports only ``common.model``."""
+
+from .device import (BACKENDS, TRANSITIONS, Device, DeviceError, JointReading, Lifecycle, Status,
+                     backend_class, make_device)
+
+__all__ = ["BACKENDS", "TRANSITIONS", "Device", "DeviceError", "JointReading", "Lifecycle", "Status",
+           "backend_class", "make_device"]

@@ -1,0 +1,205 @@
+"""The device interface every backend implements, its lifecycle, and the backend registry.
+
+Lifecycle (after ros2_control's hardware_interface)::
+
+    UNCONFIGURED --configure--> INACTIVE --activate--> ACTIVE
+    ACTIVE --deactivate--> INACTIVE;  any --shutdown--> FINALIZED
+    any --(backend failure)--> FAULT --deactivate/shutdown--> ...
+
+The whole table is ``TRANSITIONS`` below.  Lifecycle calls are the slow path
+and raise ``DeviceError`` on misuse or failure.  ``read``/``write`` are the hot
+path: they never raise, they return a ``Status``; a backend that fails there
+moves to FAULT and from then on ignores torque commands, so the loop falls
+back to a safe command by construction.
+
+Torques are in N*m and angles in rad at this interface; a backend converts to
+its device's units at its own edge (OpenHaptics: mN*m).
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import math
+from typing import Any, Callable, NamedTuple
+
+Vec3 = tuple[float, float, float]
+
+# The Phantom Omni's figures, shared by its backends.
+# Encoder resolution: the Omni's nominal position resolution is about 0.055 mm
+# at the stylus (> 450 dpi); over the 0.135 m links that is ~4e-4 rad per count.
+DEFAULT_ENCODER_QUANTUM = 4.0e-4
+# Torque limit per joint, N*m.  The Omni exerts at most 3.3 N at the stylus;
+# through 0.135 m links that is ~0.45 N*m; we keep a margin below it.
+DEFAULT_TORQUE_LIMIT: Vec3 = (0.35, 0.35, 0.35)
+
+
+class DeviceError(Exception):
+    """A device could not be loaded, configured, activated or shut down."""
+
+
+class Lifecycle(enum.Enum):
+    UNCONFIGURED = "unconfigured"
+    INACTIVE = "inactive"
+    ACTIVE = "active"
+    FAULT = "fault"
+    FINALIZED = "finalized"
+
+
+TRANSITIONS: dict[tuple[Lifecycle, str], Lifecycle] = {
+    (Lifecycle.UNCONFIGURED, "configure"): Lifecycle.INACTIVE,
+    (Lifecycle.INACTIVE, "activate"): Lifecycle.ACTIVE,
+    (Lifecycle.ACTIVE, "deactivate"): Lifecycle.INACTIVE,
+    (Lifecycle.INACTIVE, "deactivate"): Lifecycle.INACTIVE,
+    (Lifecycle.FAULT, "deactivate"): Lifecycle.INACTIVE,
+    (Lifecycle.UNCONFIGURED, "shutdown"): Lifecycle.FINALIZED,
+    (Lifecycle.INACTIVE, "shutdown"): Lifecycle.FINALIZED,
+    (Lifecycle.ACTIVE, "shutdown"): Lifecycle.FINALIZED,
+    (Lifecycle.FAULT, "shutdown"): Lifecycle.FINALIZED,
+    (Lifecycle.FINALIZED, "shutdown"): Lifecycle.FINALIZED,
+}
+
+
+class Status(enum.IntEnum):
+    OK = 0
+    NOT_ACTIVE = 1      # read works, torque is not applied (device not active)
+    SATURATED = 2       # torque applied after clipping to the device limits
+    REJECTED = 3        # non-finite torque: zero applied instead
+    FAULT = 4           # backend failure: zero torque, device needs deactivate
+
+
+class JointReading(NamedTuple):
+    t: float
+    """Time of the sample on the caller's clock, s."""
+    q: Vec3
+    """Joint angles, rad."""
+    status: Status
+
+
+class Device:
+    """Base class of HAL backends.  Subclasses implement ``read``, ``write`` and the ``_on_*``
+    hooks; everything else here has a meaning on every backend, so the caller never asks
+    a backend what it has."""
+
+    name = "device"
+    kernel: str | None = None
+    """Which physics step runs (simulated backends: "compiled" or "python"); None on hardware."""
+    contact_mask = 0
+    """Ground truth of the environment where the backend knows it (the simulator): bit i set
+    while obstacle i is touched.  0 on hardware, which cannot know."""
+    env_torque: Vec3 = (0.0, 0.0, 0.0)
+    """The environment's torque on the joints where known (simulator), N*m; zero on hardware."""
+
+    def __init__(self, torque_limit: Vec3) -> None:
+        if len(torque_limit) != 3 or not all(math.isfinite(v) and v > 0 for v in torque_limit):
+            raise DeviceError(f"torque_limit must be 3 positive numbers, got {torque_limit}")
+        self.torque_limit: Vec3 = tuple(float(v) for v in torque_limit)  # type: ignore[assignment]
+        self.state = Lifecycle.UNCONFIGURED
+        self.fault_reason: str | None = None
+        self.applied: Vec3 = (0.0, 0.0, 0.0)
+        """The torque the device was last commanded after clipping to its limits, N*m."""
+
+    # -- lifecycle -----------------------------------------------------------------
+    def _transition(self, event: str) -> None:
+        target = TRANSITIONS.get((self.state, event))
+        if target is None:
+            raise DeviceError(f"{self.name}: cannot {event} while {self.state.value}")
+        hook = getattr(self, f"_on_{event}")
+        hook()
+        self.state = target
+        if event in ("deactivate", "configure"):
+            self.fault_reason = None
+
+    def configure(self) -> None:
+        self._transition("configure")
+
+    def activate(self) -> None:
+        self._transition("activate")
+
+    def deactivate(self) -> None:
+        self._transition("deactivate")
+
+    def shutdown(self) -> None:
+        self._transition("shutdown")
+
+    def _fault(self, reason: str) -> None:
+        self.state = Lifecycle.FAULT
+        self.fault_reason = reason
+
+    @property
+    def enabled(self) -> bool:
+        return self.state is Lifecycle.ACTIVE
+
+    @property
+    def in_contact(self) -> bool:
+        return self.contact_mask != 0
+
+    def sync_clock(self, now: float) -> None:
+        """Join the caller's clock at its first tick (a simulator starts integrating from
+        here); hardware keeps its own time: nothing to do."""
+
+    def start_scenario(self, now: float) -> None:
+        """The scenario's time zero (a simulated operator starts its script, obstacles
+        their clock); nothing to do on hardware."""
+
+    def true_position(self) -> Vec3 | None:
+        """The joint angles without measurement error where the backend knows them (the
+        simulator), else None."""
+        return None
+
+    # -- hot path --------------------------------------------------------------
+    def saturate(self, tau: Vec3) -> tuple[Vec3, Status]:
+        """Clip to the torque limits; replace a non-finite command by zero."""
+        t1, t2, t3 = tau
+        l1, l2, l3 = self.torque_limit
+        if -l1 <= t1 <= l1 and -l2 <= t2 <= l2 and -l3 <= t3 <= l3:  # the usual case (NaN fails every test)
+            return (t1, t2, t3), Status.OK
+        if not (math.isfinite(t1) and math.isfinite(t2) and math.isfinite(t3)):
+            return (0.0, 0.0, 0.0), Status.REJECTED
+        c1 = l1 if t1 > l1 else (-l1 if t1 < -l1 else t1)
+        c2 = l2 if t2 > l2 else (-l2 if t2 < -l2 else t2)
+        c3 = l3 if t3 > l3 else (-l3 if t3 < -l3 else t3)
+        if c1 != t1 or c2 != t2 or c3 != t3:
+            return (c1, c2, c3), Status.SATURATED
+        return (c1, c2, c3), Status.OK
+
+    def read(self, now: float) -> JointReading:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def write(self, tau: Vec3, now: float) -> Status:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- hooks -----------------------------------------------------------------
+    def _on_configure(self) -> None:
+        pass
+
+    def _on_activate(self) -> None:
+        pass
+
+    def _on_deactivate(self) -> None:
+        pass
+
+    def _on_shutdown(self) -> None:
+        pass
+
+
+# Backends by name, imported only when asked for (python-can style), so a
+# machine without OpenHaptics never imports its binding.
+BACKENDS: dict[str, str] = {
+    "simulated": "common.hal.sim.plant:SimulatedOmni",
+    "openhaptics": "common.hal.openhaptics:OpenHapticsOmni",
+}
+
+
+def backend_class(name: str) -> Callable[..., Device]:
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        raise DeviceError(f"unknown device backend {name!r}; known: {', '.join(sorted(BACKENDS))}") from None
+    module_name, _, attr = target.partition(":")
+    module = importlib.import_module(module_name)
+    return getattr(module, attr)
+
+
+def make_device(name: str, **kwargs: Any) -> Device:
+    return backend_class(name)(**kwargs)

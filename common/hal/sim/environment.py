@@ -1,0 +1,214 @@
+"""What pushes on a simulated device: obstacles on the slave, the operator's hand on the master.
+
+Each is an ``Environment``: ``torque(t, q, qd)`` on the joints, evaluated by the plant at
+every physics step (obstacles) or once per control tick (the hand), with ``t`` the
+scenario's clock.  Obstacles are fixed in space, so contact times follow the motion.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from array import array
+from dataclasses import dataclass
+from typing import Protocol, Sequence
+
+from ...model import kernels
+from ...model.dynamics import LINK_1, LINK_2, OmniParameters, gravity3, tip_jacobian
+from .motion import ReferenceMotion
+
+Vec3 = tuple[float, float, float]
+_plant = kernels.plant
+
+
+class Environment(Protocol):
+    """Something that pushes on the device's joints."""
+
+    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3: ...
+
+    in_contact: bool
+    contact_mask: int
+
+
+# ---------------------------------------------------------------------------
+# Slave environment: obstacles
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class JointWall:
+    """A unilateral spring-damper stop in joint space at ``position`` (rad).
+
+    ``side`` = "upper" blocks q > position, "lower" blocks q < position.
+    """
+
+    joint: int
+    position: float
+    side: str = "upper"
+    stiffness: float = 3.0   # N*m/rad
+    damping: float = 0.01    # N*m*s/rad
+
+    def torque_on(self, q: Sequence[float], qd: Sequence[float], out: list[float]) -> bool:
+        j = self.joint
+        if self.side == "upper":
+            pen = q[j] - self.position
+            if pen <= 0.0:
+                return False
+            f = self.stiffness * pen + self.damping * qd[j]
+            if f > 0.0:
+                out[j] -= f
+        else:
+            pen = self.position - q[j]
+            if pen <= 0.0:
+                return False
+            f = self.stiffness * pen - self.damping * qd[j]
+            if f > 0.0:
+                out[j] += f
+        return True
+
+
+@dataclass(frozen=True)
+class Sponge:
+    """A soft surface in Cartesian space: the half-space behind a plane.
+
+    ``point`` lies on the surface, ``normal`` points out of the sponge (unit
+    vector, base frame of ``tip_position``).  Penetration d gives a normal force
+    k d - b v_n (never pulling) and a tangential viscous drag ``friction`` * v_t
+    while touching, so it can be touched perpendicular and slid along (parallel).
+    """
+
+    point: Vec3
+    normal: Vec3
+    stiffness: float = 300.0  # N/m
+    damping: float = 2.0      # N*s/m
+    friction: float = 1.0     # N*s/m
+
+    def torque_on(self, q: Sequence[float], qd: Sequence[float], out: list[float]) -> bool:
+        q1, q2, q3 = q
+        # tip_position, written out: this test runs at every physics step
+        r = LINK_1 * math.cos(q2) + LINK_2 * math.sin(q3)
+        x0 = -math.sin(q1) * r
+        x1 = LINK_2 - LINK_2 * math.cos(q3) + LINK_1 * math.sin(q2)
+        x2 = -LINK_1 + math.cos(q1) * r
+        n0, n1, n2 = self.normal
+        p = self.point
+        depth = -((x0 - p[0]) * n0 + (x1 - p[1]) * n1 + (x2 - p[2]) * n2)
+        if depth <= 0.0:
+            return False
+        J = tip_jacobian(q[0], q[1], q[2])
+        v0 = J[0] * qd[0] + J[1] * qd[1] + J[2] * qd[2]
+        v1 = J[3] * qd[0] + J[4] * qd[1] + J[5] * qd[2]
+        v2 = J[6] * qd[0] + J[7] * qd[1] + J[8] * qd[2]
+        vn = v0 * n0 + v1 * n1 + v2 * n2
+        fn = self.stiffness * depth - self.damping * vn
+        if fn < 0.0:
+            fn = 0.0
+        mu = self.friction
+        f0 = fn * n0 - mu * (v0 - vn * n0)
+        f1 = fn * n1 - mu * (v1 - vn * n1)
+        f2 = fn * n2 - mu * (v2 - vn * n2)
+        out[0] += J[0] * f0 + J[3] * f1 + J[6] * f2
+        out[1] += J[1] * f0 + J[4] * f1 + J[7] * f2
+        out[2] += J[2] * f0 + J[5] * f1 + J[8] * f2
+        return True
+
+
+class Obstacles:
+    """The slave's surroundings; fixed in space, so contact times follow the motion."""
+
+    def __init__(self, items: Sequence[JointWall | Sponge] = ()) -> None:
+        self.items = tuple(items)
+        self.in_contact = False
+        self.contact_mask = 0
+        """Bit i set while obstacle i (scenario order) is touched."""
+
+    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+        out = [0.0, 0.0, 0.0]
+        mask = 0
+        for i, item in enumerate(self.items):
+            if item.torque_on(q, qd, out):
+                mask |= 1 << i
+        self.contact_mask = mask
+        self.in_contact = mask != 0
+        return (out[0], out[1], out[2])
+
+
+# ---------------------------------------------------------------------------
+# Master environment: the operator's hand
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class HandImpedance:
+    """Joint-space stiffness and damping of the operator's grip.
+
+    Defaults from human arm endpoint stiffness of a few hundred N/m and damping
+    of a few N*s/m, mapped to joint space through the 0.135 m links.
+    """
+
+    stiffness: Vec3 = (4.0, 4.0, 4.0)       # N*m/rad
+    damping: Vec3 = (0.06, 0.06, 0.04)      # N*m*s/rad
+    gravity_support: float = 1.0             # fraction of the stylus weight the hand carries
+
+
+class Operator:
+    """A simulated operator: drags the master along a scripted motion through a hand impedance.
+
+    The hand feels the device's torque (it is simply another torque on the
+    joints), so feedback deflects the master away from the script, as it
+    deflects a real hand.
+    """
+
+    in_contact = False
+    contact_mask = 0
+
+    def __init__(self, motion: ReferenceMotion, hand: HandImpedance, plant_params: OmniParameters,
+                 resample_s: float = 1.0 / 1600.0, duration_s: float | None = None) -> None:
+        self.motion = motion
+        self.hand = hand
+        self._k = plant_params.k
+        k = self._k
+        self._consts = (*hand.stiffness, *hand.damping, hand.gravity_support, k[7], k[8], k[9])
+        # When the duration is known the script's samples are computed up front,
+        # vectorised, instead of evaluating the motion at every tick: a flat float64
+        # array (q1 q2 q3 qd1 qd2 qd3 per sample), which the garbage collector never walks.
+        self.resample_s = resample_s
+        self._table: array | None = None
+        self._samples = 0
+        if duration_s is not None:
+            import numpy as np
+            n = int(duration_s / resample_s) + 2
+            qs, qds = motion.evaluate_many(np.arange(n, dtype=float) * resample_s)
+            self._table = array("d", np.hstack((qs, qds)).tobytes())
+            self._samples = n
+        self._t_ref = -math.inf
+        self._held: Vec3 = (0.0, 0.0, 0.0)
+        self._spec = struct.pack("10d", *self._consts) if _plant is not None else None
+
+    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+        # The hand is sampled, not continuous: its torque is recomputed once per
+        # resample_s (the control period by default) and held in between.  Human
+        # neuromuscular bandwidth is below 10 Hz; holding for 0.6 ms changes
+        # nothing physical and halves the cost of the master's physics steps.
+        if 0.0 <= t - self._t_ref < self.resample_s - 1e-12:
+            return self._held
+        i = int(t / self.resample_s + 1e-9)
+        tab = self._table
+        self._t_ref = t
+        if tab is not None and 0 <= i < self._samples:
+            j = 6 * i
+            dt = t - i * self.resample_s
+            if self._spec is not None:  # the arithmetic below, compiled (common/_plant.c)
+                self._held = _plant.hand_torque(self._spec, tab, j, dt, q, qd)
+                return self._held
+            r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
+        else:
+            (r1, r2, r3), (rd1, rd2, rd3), _ = self.motion.evaluate(t)
+            dt = 0.0
+        K1, K2, K3, B1, B2, B3, s = self._consts[:7]
+        # the hand carries the stylus's weight: N(q) of the plant (n1 = 0)
+        _, g2, g3 = gravity3(self._k, q[1], q[2])
+        self._held = (K1 * (r1 + rd1 * dt - q[0]) + B1 * (rd1 - qd[0]),
+                      K2 * (r2 + rd2 * dt - q[1]) + B2 * (rd2 - qd[1]) + s * g2,
+                      K3 * (r3 + rd3 * dt - q[2]) + B3 * (rd3 - qd[2]) + s * g3)
+        return self._held
+
+

@@ -1,0 +1,3 @@
+"""Layer 0, the model: the Phantom Omni's dynamics (M, C, N), kinematics and joint limits
+(``dynamics``), their C twin (``omni.h``) and the switch between compiled and Python
+kernels (``kernels``).  Imports nothing else of the project."""

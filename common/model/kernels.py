@@ -1,0 +1,37 @@
+"""The switch between the compiled kernels and their Python references.
+
+``common.model._control`` (computed torque, tracking filter) and ``common.model._plant``
+(the simulator's physics step and hand) are optional C extensions built at install
+where a compiler is available; their arithmetic is that of the Python code, which stays
+the reference (tests hold them equal bit for bit).  ``TELEOP_PURE_PYTHON=1`` in the
+environment disables both, at import time.  Everything that can use a kernel asks here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from types import ModuleType
+
+PURE_PYTHON = bool(os.environ.get("TELEOP_PURE_PYTHON"))
+
+
+def _load(name: str) -> ModuleType | None:
+    if PURE_PYTHON:
+        return None
+    try:
+        return importlib.import_module(f"common.model.{name}")
+    except ImportError:  # pragma: no cover - installed without a C compiler
+        return None
+
+
+control: ModuleType | None = _load("_control")
+"""computed_torque_pd, tracking_step; None when not built or disabled."""
+plant: ModuleType | None = _load("_plant")
+"""integrate, hand_torque, LAYOUT; None when not built or disabled."""
+
+
+def status() -> dict[str, str]:
+    """Which arithmetic runs, for summaries and logs."""
+    return {"control": "compiled" if control is not None else "python",
+            "plant": "compiled" if plant is not None else "python"}

@@ -1,0 +1,325 @@
+"""The asyncio daemon around one side: a UDP socket, a kernel periodic timer, signals.
+
+One process per role, on uvloop.  At every tick of a timerfd (read by the event loop)
+the daemon calls ``side.tick(now)`` and hands the datagrams it returns to the injected
+delay line, then sends what the line releases.  Datagrams from the peer go to
+``side.receive_datagram(data, now)`` as they arrive.  Nothing here decides control or
+protocol: that is the side's (``common.core.side``); this module is I/O and bookkeeping.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import gc
+import logging
+import os
+import signal
+import socket
+import sys
+import time
+
+from ..hal.device import DeviceError
+from ..settings.cli import RunOptions, StartError
+from ..settings.network import NetSettings
+from ..settings.side import SideConfig
+from . import ostune
+from .recorder import TraceRecorder
+from .telemetry import Telemetry, status_record, write_json_atomic
+
+
+class _DatagramAdapter(asyncio.DatagramProtocol):
+    def __init__(self, daemon: "Daemon") -> None:
+        self.daemon = daemon
+        self.quick_reject = daemon.side.endpoint.quick_reject
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        if self.quick_reject(data):  # junk: counted, nothing else done
+            return
+        self.daemon.on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable while the peer is not up
+        self.daemon.socket_errors += 1
+
+
+class Daemon:
+    def __init__(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
+        self.side = side
+        self.name = side.role
+        self.cfg = cfg
+        self.net = net
+        self.run_options = run
+        self.log = logging.getLogger(f"teleop.{self.name}")
+        self.period = 1.0 / cfg.rate_hz
+        self.telemetry = Telemetry(self.period)
+        side.observe_delay = self.telemetry.delay
+        self.delay_line = net.faults.delay_line()
+        self.recorder = None
+        if run.record:
+            try:
+                self.recorder = TraceRecorder(run.record, ("t",) + side.COLUMNS + ("link_ok",),
+                                              ("%.6f",) + side.FORMATS + ("%d",))
+            except OSError as exc:
+                raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
+        self.transport: asyncio.DatagramTransport | None = None
+        self.peer_addr = None
+        self._family = socket.AF_INET6 if ":" in net.listen[0] else socket.AF_INET
+        self._next_resolve = self._next_resolve_log = 0.0
+        self.timer = None
+        self.stop_event: asyncio.Event | None = None
+        self.exit_reason = "running"
+        self.socket_errors = self.send_errors = 0
+        self.t_start = 0.0
+        self._next_status = 0.0
+        self._qos_fd: int | None = None
+        self.qos_held = False
+        self.rt_held = 0
+        self._sock_inode: int | None = None
+        self._kernel_drops: int | None = None
+        self.rcvbuf: int | None = None
+        self.exception: str | None = None
+
+    # -- network ---------------------------------------------------------------
+    def on_datagram(self, data: bytes, addr) -> None:
+        try:
+            self.side.receive_datagram(data, time.monotonic())
+        except Exception as exc:  # nothing a peer sends may stop the loop; count and say it once
+            self.side.endpoint.counters.rx_rejected += 1
+            if self.exception is None:
+                self.exception = repr(exc)
+                self.log.exception("error handling a datagram (dropped)")
+
+    def _resolve_peer(self, now: float) -> None:
+        host, port = self.net.peer
+        try:
+            infos = socket.getaddrinfo(host, port, self._family, socket.SOCK_DGRAM)
+        except OSError as exc:
+            if now >= self._next_resolve_log:
+                self.log.warning("cannot resolve the peer %s: %s (retrying)", host, exc)
+                self._next_resolve_log = now + 5.0
+            self._next_resolve = now + 0.5
+            return
+        self.peer_addr = infos[0][4]
+        if self.peer_addr[0] != host:
+            self.log.info("peer %s is %s", host, self.peer_addr[0])
+
+    def _flush_delay_line(self, now: float) -> None:
+        due = self.delay_line.receive(now, self.period)
+        if self.peer_addr is None and now >= self._next_resolve:
+            self._resolve_peer(now)
+        if self.peer_addr is None or self.transport is None:
+            return  # nowhere to send yet: due datagrams are dropped
+        for d in due:
+            try:
+                self.transport.sendto(d, self.peer_addr)
+            except OSError:
+                self.send_errors += 1
+
+    # -- the tick ----------------------------------------------------------------
+    def on_timer(self) -> None:
+        # the tick's time is taken at wake-up, before the timerfd read (a syscall whose
+        # duration varies): it is the time of the sample the control acts on
+        now = time.monotonic()
+        n = self.timer.read()
+        if n == 0:
+            return
+        self.telemetry.missed += n - 1
+        t_enter = time.perf_counter()  # tick_busy_us: the loop body, from here
+        self.tick(now)
+        busy = time.perf_counter() - t_enter
+        self.telemetry.busy_hist.add(busy)
+        if busy > 0.005:
+            tm = self.telemetry
+            tm.slow_ticks += 1
+            if tm.slow_ticks <= 5 or tm.slow_ticks % 100 == 0:
+                self.log.warning("tick %d took %.1f ms (slow ticks so far: %d)", tm.ticks, busy * 1e3, tm.slow_ticks)
+
+    def tick(self, now: float) -> None:
+        self.telemetry.tick(now)
+        side = self.side
+        try:
+            send = self.delay_line.send
+            for d in side.tick(now):
+                send(d, now)
+            self._flush_delay_line(now)
+            if self.recorder is not None:
+                self.recorder.add_row(now, side.row(), side.link_ok)
+        except Exception as exc:  # a bug must not leave torque on: safe the device and stop
+            self.log.exception("error in the control loop; zero torque, stopping")
+            self.exception = repr(exc)
+            self.stop("loop_error")
+            return
+        if now >= self._next_status:
+            self._status(now)
+        if self.run_options.duration is not None and now - self.t_start >= self.run_options.duration:
+            self.stop("duration")
+
+    def _link_word(self) -> str:
+        return "up" if self.side.link_ok else self.side.endpoint.link.value
+
+    def _status(self, now: float) -> None:
+        self.telemetry.status_line(self.log, self.side.endpoint.counters, self.delay_line.dropped,
+                                   self.delay_line.sent, self._link_word())
+        self._next_status = now + 1.0
+        if self.run_options.status_file:
+            self._write_status("running")
+
+    def _write_status(self, state: str) -> None:
+        try:
+            write_json_atomic(self.run_options.status_file,
+                              status_record(self.name, state, self.telemetry.ticks, self._link_word(),
+                                            self.side.core.mode.name, self.exit_reason))
+        except OSError as exc:
+            self.log.warning("cannot write the status file %s: %s", self.run_options.status_file, exc.strerror)
+
+    # -- lifecycle -----------------------------------------------------------------
+    def stop(self, reason: str) -> None:
+        if self.exit_reason == "running":
+            self.exit_reason = reason
+        if self.stop_event is not None:
+            self.stop_event.set()
+
+    def _bind(self) -> socket.socket:
+        host, port = self.net.listen
+        sock = socket.socket(self._family, socket.SOCK_DGRAM)
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            sock.close()
+            hint = " (the port is in use: is another daemon running?)" if exc.errno == errno.EADDRINUSE else ""
+            raise StartError(f"cannot bind UDP {host}:{port}: {exc.strerror or exc}{hint}") from None
+        # a deep receive queue: a burst (or a flood) waits for the loop instead of being
+        # dropped by the kernel uncounted; SO_RCVBUFFORCE passes rmem_max where allowed (root)
+        force = getattr(socket, "SO_RCVBUFFORCE", 33 if sys.platform.startswith("linux") else None)
+        for opt in (force, socket.SO_RCVBUF):
+            if opt is None:
+                continue
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, opt, 64 << 20)
+                break
+            except OSError:
+                continue
+        self.rcvbuf = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        self._sock_inode = os.fstat(sock.fileno()).st_ino
+        sock.setblocking(False)
+        return sock
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        self.stop_event = asyncio.Event()
+        sock = self._bind()
+        self.transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramAdapter(self), sock=sock)
+        dev = self.side.device
+        try:
+            dev.configure()
+            dev.activate()
+        except DeviceError as exc:
+            self.transport.close()
+            try:
+                dev.shutdown()  # unwind whatever configure got to
+            except DeviceError:
+                pass
+            raise StartError(str(exc)) from None
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self.stop, "signal_" + signal.Signals(sig).name)
+        net = self.net
+        if net.pm_qos:
+            self._qos_fd = ostune.hold_cpu_latency(self.log)
+            self.qos_held = self._qos_fd is not None
+        if net.rt_priority:
+            self.rt_held = ostune.realtime_scheduling(net.rt_priority, self.log)
+        if net.cpu is not None:
+            ostune.pin_cpu(net.cpu, self.log)
+        self.t_start = time.monotonic()
+        self._next_status = self.t_start + 1.0
+        if self.run_options.status_file:
+            self._write_status("starting")
+        self.log.info("%s up: listening on %s:%d, peer %s:%d, %.0f Hz, delay %.0f ms, timer %s",
+                      self.name, *net.listen, *net.peer, self.cfg.rate_hz, net.delay_ms, net.timer)
+        # Everything built so far (config, model, the simulated operator's script table:
+        # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
+        # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.
+        gc.collect()
+        gc.freeze()
+        ticker = None
+        if net.timer == "timerfd":
+            from .timerfd import PeriodicTimer
+            self.timer = PeriodicTimer(self.period, net.tick_phase)
+            loop.add_reader(self.timer.fd, self.on_timer)
+        else:
+            ticker = asyncio.ensure_future(self._sleep_loop())
+        try:
+            await self.stop_event.wait()
+        finally:
+            if self.timer is not None:
+                loop.remove_reader(self.timer.fd)
+                self.timer.close()
+            if ticker is not None:
+                ticker.cancel()
+            self._shutdown()
+        return 0
+
+    async def _sleep_loop(self) -> None:
+        nxt = time.monotonic()
+        while True:
+            nxt += self.period
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            else:
+                behind = int(-delay / self.period)
+                self.telemetry.missed += behind
+                nxt += behind * self.period
+            t0 = time.perf_counter()
+            self.tick(time.monotonic())
+            self.telemetry.busy_hist.add(time.perf_counter() - t0)
+
+    def _shutdown(self) -> None:
+        now = time.monotonic()
+        dev = self.side.device
+        dev.write((0.0, 0.0, 0.0), now)
+        for step in (dev.deactivate, dev.shutdown):
+            try:
+                step()
+            except DeviceError as exc:
+                self.log.error("device: %s", exc)
+        self._kernel_drops = ostune.kernel_drops(self._sock_inode)
+        if self.transport is not None:
+            if self.peer_addr is not None:
+                try:
+                    self.transport.sendto(self.side.endpoint.encode_bye(now), self.peer_addr)
+                except OSError:
+                    pass
+            self.transport.close()
+        if self.recorder is not None:
+            self.recorder.close()
+        if self._qos_fd is not None:
+            os.close(self._qos_fd)
+            self._qos_fd = None
+        if self.run_options.summary_json:
+            write_json_atomic(self.run_options.summary_json, self.summary(now))
+        if self.run_options.status_file:
+            self._write_status("stopped")
+        self.log.info("%s stopped: %s after %d ticks", self.name, self.exit_reason, self.telemetry.ticks)
+
+    def summary(self, now: float) -> dict:
+        c = self.side.endpoint.counters
+        net = self.net
+        return {
+            "role": self.name, "exit_reason": self.exit_reason, "rate_hz": self.cfg.rate_hz,
+            "elapsed_s": round(now - self.t_start, 6), **self.telemetry.timing(),
+            "tx": c.tx, "rx": c.rx, "rx_accepted": c.rx_accepted, "rx_rejected": c.rx_rejected,
+            "rx_stale": c.rx_stale + c.rx_duplicate, "authenticated": self.side.endpoint.key is not None,
+            "rx_duplicate": c.rx_duplicate, "rejected_by_reason": dict(c.rejected_by_reason),
+            "peer_restarts": c.peer_restarts,
+            "injected": {**net.faults.as_dict(), "dropped": self.delay_line.dropped,
+                         "duplicated": self.delay_line.duplicated, "sent_into_line": self.delay_line.sent},
+            "link_timeout_ms": net.link_timeout_ms,
+            "max_age_ms": None if net.max_age_s is None else round(net.max_age_s * 1000, 3),
+            "socket_errors": self.socket_errors, "send_errors": self.send_errors,
+            "socket_rcvbuf_bytes": self.rcvbuf, "rx_dropped_by_kernel": self._kernel_drops,
+            "cpu_latency_qos": self.qos_held,
+            "rt_priority": self.rt_held,
+            "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
+            "pid": os.getpid(), "exception": self.exception, **self.side.summary(),
+        }

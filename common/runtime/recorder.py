@@ -1,0 +1,214 @@
+"""Per-tick CSV traces, formatted off the control loop, that survive a crash of the daemon.
+
+Formatting a row of 19 numbers as text costs 3 us on a warm CPU and 8-10 us inside
+a 1600 Hz loop whose caches go cold between ticks (docs/performance.md); packing
+the same row as float64 costs 0.4 us.  So the loop only packs, and hands the
+packed rows to a writer process (``python -m common.runtime.recorder``) through a pipe
+every ``batch_s``; the writer formats the CSV and writes and flushes the file,
+on whichever CPU is free, at ordinary priority.  ``batch_s`` = 0.2 s: the tick that hands
+a batch over costs some 10-30 us more, and at 50 ms those ticks (1.25 % of them at 1600 Hz)
+set the loop's p99; at 0.2 s they are 0.3 %.
+
+Crash behaviour: the daemon opens the file (so a bad path fails at start, in the
+daemon) and the writer inherits it.  If the daemon dies, even by SIGKILL, the
+writer reads EOF, writes everything it was given, fsyncs and exits: at most
+``batch_s`` of rows are lost, the ones still in the daemon's memory.  Nothing here
+blocks the loop: when the pipe is full the rows wait in memory (up to
+``max_pending`` bytes) and beyond that are dropped and counted (``dropped``).
+Without a writer process (it could not be started) rows are formatted in the
+loop instead, the slower way.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+import os
+import signal
+import struct
+import subprocess
+import sys
+from typing import Sequence
+
+log = logging.getLogger("teleop.recorder")
+
+F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
+
+
+def format_rows(fmt: str, row_struct: struct.Struct, data: bytes | bytearray | memoryview) -> str:
+    """CSV text of packed float64 rows (``data`` holds a whole number of rows)."""
+    out = []
+    for row in row_struct.iter_unpack(data):
+        try:
+            out.append(fmt % row)
+        except (ValueError, OverflowError):  # a non-finite number in an integer column
+            out.append(",".join(repr(v) for v in row) + "\n")
+    return "".join(out)
+
+
+class TraceRecorder:
+    def __init__(self, path: str, columns: Sequence[str], formats: Sequence[str], batch_s: float = 0.2,
+                 max_pending: int = 8 << 20, offload: bool = True) -> None:
+        if len(columns) != len(formats):
+            raise ValueError("one format per column")
+        self.path = path
+        self._fmt = ",".join(formats) + "\n"
+        self._row = struct.Struct("=%dd" % len(columns))
+        self._pack = self._row.pack
+        self.batch_s = batch_s
+        self.max_pending = max_pending
+        self._f = open(path, "w", buffering=1 << 16)  # OSError here: the caller reports the path
+        self._f.write(",".join(columns) + "\n")
+        self._f.flush()
+        self._buf = bytearray()
+        self._next_flush: float | None = None
+        self.rows = 0
+        self.dropped = 0
+        self._sent = 0
+        self._lost = False
+        self._writer: subprocess.Popen | None = None
+        self._pipe: int | None = None
+        if offload:
+            self._start_writer()
+
+    def _start_writer(self) -> None:
+        try:
+            self._writer = subprocess.Popen(
+                [sys.executable, "-m", "common.runtime.recorder", str(self._f.fileno()), self._fmt],
+                stdin=subprocess.PIPE, pass_fds=(self._f.fileno(),), start_new_session=True,
+                cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        except OSError as exc:
+            log.warning("trace writer process not started (%s); formatting rows in the loop", exc)
+            return
+        self._pipe = self._writer.stdin.fileno()
+        os.set_blocking(self._pipe, False)
+        try:  # room for a few seconds of rows if the writer is slow to be scheduled
+            fcntl.fcntl(self._pipe, F_SETPIPE_SZ, 1 << 20)
+        except OSError:
+            pass
+
+    @property
+    def offloaded(self) -> bool:
+        return self._pipe is not None
+
+    def add(self, row: tuple, now: float) -> None:
+        self._append(self._pack(*row), now)
+
+    def add_row(self, now: float, row: tuple, last: float) -> None:
+        """``add((now, *row, last), now)`` without building the joined tuple (the daemons' per-tick call)."""
+        self._append(self._pack(now, *row, last), now)
+
+    def _append(self, packed: bytes, now: float) -> None:
+        self._buf += packed
+        self.rows += 1
+        if self._next_flush is None:
+            self._next_flush = now + self.batch_s
+        elif now >= self._next_flush:
+            self.flush()
+            self._next_flush = now + self.batch_s
+
+    def flush(self) -> None:
+        buf = self._buf
+        if not buf:
+            return
+        if self._pipe is None:
+            if self._lost:
+                self.dropped += len(buf) // self._row.size
+                buf.clear()
+                return
+            self._f.write(format_rows(self._fmt, self._row, buf))
+            buf.clear()
+            self._f.flush()  # into the kernel: a crash of this process loses nothing written
+            return
+        try:
+            n = os.write(self._pipe, buf)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:  # the writer died: keep the loop running, say it once
+            log.error("trace writer gone (%s); %s is incomplete from here", exc.strerror, self.path)
+            self._lost = True
+            self.dropped += len(buf) // self._row.size
+            buf.clear()
+            self._close_pipe()
+            return
+        del buf[:n]
+        self._sent += n
+        if len(buf) > self.max_pending:
+            size = self._row.size
+            head = -self._sent % size  # the rest of a row whose start the writer already has
+            rows = (len(buf) - self.max_pending) // size + 1
+            if not self.dropped:
+                log.warning("trace writer is not keeping up: dropping rows of %s", self.path)
+            del buf[head:head + rows * size]
+            self.dropped += rows
+
+    def _close_pipe(self) -> None:
+        try:
+            self._writer.stdin.close()
+        except OSError:
+            pass
+        self._pipe = None
+
+    def close(self) -> None:
+        if self._f.closed:
+            return
+        if self._pipe is not None:
+            os.set_blocking(self._pipe, True)
+            try:
+                if self._buf:
+                    os.write(self._pipe, self._buf)  # blocking now: the writer drains it
+                self._buf.clear()
+            except OSError:
+                pass
+            self._close_pipe()
+            try:
+                self._writer.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                log.error("trace writer did not finish; %s may be incomplete", self.path)
+                self._writer.kill()
+            self._f.close()
+            return
+        if self._writer is not None:  # the writer died earlier: nothing more to write
+            self._writer.wait()
+            self._f.close()
+            return
+        self.flush()
+        try:
+            os.fsync(self._f.fileno())
+        except OSError:
+            pass
+        self._f.close()
+
+
+def _writer_main(fd: int, fmt: str) -> int:
+    """The writer process: packed rows on stdin, CSV on ``fd``, until EOF."""
+    # The daemon decides when recording ends (it closes the pipe, or dies): a Ctrl-C
+    # or a SIGTERM meant for it must not cut the trace short.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    row = struct.Struct("=%dd" % (fmt.count("%")))
+    size = row.size
+    src = sys.stdin.buffer.raw
+    out = os.fdopen(fd, "w", buffering=1 << 16)
+    pending = bytearray()
+    while True:
+        chunk = src.read(1 << 20)
+        if not chunk:
+            break
+        pending += chunk
+        whole = len(pending) // size * size
+        if whole:
+            out.write(format_rows(fmt, row, bytes(pending[:whole])))
+            del pending[:whole]
+            out.flush()
+    out.flush()
+    try:
+        os.fsync(out.fileno())
+    except OSError:
+        pass
+    out.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_writer_main(int(sys.argv[1]), sys.argv[2]))

@@ -1,0 +1,92 @@
+"""What a daemon tells about itself: the status line each second, the status file for
+healthchecks, and the summary at exit; the histograms behind them.
+
+Files are written atomically (a temporary file in the same directory, then rename), so a
+reader, a healthcheck or a crash never sees half a file.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+from ..settings.scenario import MAX_DELAY_MS
+from .histogram import Histogram
+
+
+def write_json_atomic(path: str | Path, data: dict) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)  # readers never see half a file
+
+
+def _fmt(v, scale: float, digits: int = 0) -> str:
+    return "-" if v is None else f"{v * scale:.{digits}f}"
+
+
+class Telemetry:
+    """Timing and delay statistics of one daemon's run, in constant memory."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.ticks = 0
+        self.missed = 0
+        self.slow_ticks = 0
+        self.t_last_tick: float | None = None
+        self.period_hist = Histogram(1e-6, 0.1)            # s, 1 us bins to 100 ms
+        self.jitter_hist = Histogram(1e-6, 0.1)            # |period - nominal|
+        self.busy_hist = Histogram(1e-6, 0.1)
+        self.delay_hist = Histogram(1e-5, MAX_DELAY_MS / 1000.0 + 1.0)  # one-way delay, 10 us bins
+        # the status line reads these per-second windows (one sort of ~1600 values a
+        # second); percentiles of the run-long histograms would cost a cumsum over 10^5 bins
+        self._win_periods: list[float] = []
+        self._win_delays: list[float] = []
+        self._base = (0, 0, 0, 0)
+
+    def tick(self, now: float) -> None:
+        if self.t_last_tick is not None:
+            p = now - self.t_last_tick
+            self.period_hist.add(p)
+            self._win_periods.append(p)
+            self.jitter_hist.add(abs(p - self.period))
+        self.t_last_tick = now
+        self.ticks += 1
+
+    def delay(self, d: float) -> None:
+        self.delay_hist.add(d)
+        if len(self._win_delays) < 100000:
+            self._win_delays.append(d)
+
+    def status_line(self, log: logging.Logger, counters, dropped: int, sent: int, link: str) -> None:
+        """One INFO line: the last second's rate, period p99, misses, traffic, delay, loss, link."""
+        ticks0, missed0, rx0, tx0 = self._base
+        self._base = (self.ticks, self.missed, counters.rx, counters.tx)
+        per = sorted(self._win_periods)
+        dl = sorted(self._win_delays)
+        p99 = per[min(len(per) - 1, int(0.99 * len(per)))] if per else None
+        d50 = dl[len(dl) // 2] if dl else None
+        log.info("rate %d Hz, period p99 %s us, missed %d, rx %d tx %d (rejected %d, stale %d), "
+                 "delay p50 %s ms, loss %.1f%%, link %s",
+                 self.ticks - ticks0, _fmt(p99, 1e6), self.missed - missed0,
+                 counters.rx - rx0, counters.tx - tx0, counters.rx_rejected, counters.rx_stale + counters.rx_duplicate,
+                 _fmt(d50, 1e3, 2), 100.0 * dropped / max(1, sent), link)
+        self._win_periods.clear()
+        self._win_delays.clear()
+
+    def timing(self) -> dict:
+        return {"ticks": self.ticks, "period_us": self.period_hist.summary(1e6),
+                "period_jitter_us": self.jitter_hist.summary(1e6), "missed_ticks": self.missed,
+                "slow_ticks": self.slow_ticks, "tick_busy_us": self.busy_hist.summary(1e6),
+                "one_way_delay_ms": self.delay_hist.summary(1e3, 3, ps=(50, 99)),
+                "gc_frozen_objects": gc.get_freeze_count()}
+
+
+def status_record(role: str, state: str, ticks: int, link: str, mode: str, exit_reason: str) -> dict:
+    """The status file's content: ``python -m common.runtime.health`` reads ``wall_time``."""
+    return {"role": role, "state": state, "wall_time": time.time(), "ticks": ticks, "link": link,
+            "mode": mode, "exit_reason": exit_reason, "pid": os.getpid()}

@@ -1,0 +1,58 @@
+"""Build one side (core, endpoint, device) from its settings and the scenario.
+
+Shared by the daemons and the virtual runner so that both run the same objects with the
+same settings.  The device comes from the HAL's registry by name: the simulated backend's
+module is imported only when it is chosen; the environment it hosts (the scenario's
+obstacles or operator) is built here from the scenario.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from ..core.cores import MasterCore, SlaveCore
+from ..core.protocol import Endpoint
+from ..core.side import MasterSide, SlaveSide
+from ..hal.device import Device, make_device
+from ..hal.sim.environment import Obstacles, Operator
+from .scenario import Scenario
+from .side import SideConfig
+
+
+def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
+    model = cfg.model.build()  # the controller's model: the paper's, without the plant's error
+    if cfg.role == "master":
+        return MasterCore(model, cfg.gains, cfg.thresholds, cfg.estimator_bandwidth_hz)
+    return SlaveCore(model, cfg.gains, cfg.estimator_bandwidth_hz, cfg.hold_damping)
+
+
+def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) -> Device:
+    """The device of ``cfg.backend``; a simulated one hosts the scenario's environment."""
+    if cfg.backend == "openhaptics":
+        oh = cfg.openhaptics
+        return make_device("openhaptics", library=oh.library, device_name=oh.device_name,
+                           torque_limit=oh.torque_limit)
+    me = scenario.model_error if scenario is not None else None
+    plant = cfg.model.build(me.k_scale if me is not None else None)
+    if cfg.role == "master":
+        env = (Operator(scenario.motion, scenario.hand, plant.params, resample_s=1.0 / cfg.rate_hz,
+                        duration_s=scenario.duration_s) if scenario is not None else None)
+        q0 = scenario.motion.start_position if scenario is not None else (0.0, 0.3, 0.3)
+    else:
+        env = Obstacles(scenario.obstacles) if scenario is not None else None
+        q0 = scenario.slave_start if scenario is not None else (0.0, 0.3, 0.3)
+    kwargs = {}
+    if me is not None:
+        kwargs = {"viscous": me.viscous, "coulomb": me.coulomb}
+    sim = cfg.simulated
+    return make_device("simulated", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
+                       encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,
+                       environment=env, t0=t0, **kwargs)
+
+
+def build_side(cfg: SideConfig, endpoint: Endpoint, device: Device, log: logging.Logger | None = None,
+               script_start: str = "link_up") -> MasterSide | SlaveSide:
+    core = build_core(cfg)
+    if cfg.role == "master":
+        return MasterSide(core, endpoint, device, log, script_start=script_start)
+    return SlaveSide(core, endpoint, device, log)

@@ -1,0 +1,101 @@
+"""The daemons' command line: every flag, and the one place where flags are laid over the YAML.
+
+A flag that stands for a configuration key (``FLAG_KEYS``) is not checked here: it is
+laid over the file's ``network`` section (or ``rate_hz``) and read by the same reader
+as the file, so a bad value gets the same check and the error names the flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+
+from .network import NetSettings, is_loopback, read_net
+from .reader import ConfigError, Section
+from .scenario import Scenario, load_scenario
+from .side import SideConfig, load_side_config
+
+
+class StartError(Exception):
+    """A condition that stops a daemon at start with one clear line and exit code 2."""
+
+
+# flag dest -> key of the network section
+FLAG_KEYS = {
+    "listen": "listen", "peer": "peer", "delay_ms": "delay_ms", "jitter_ms": "jitter_ms", "loss": "loss",
+    "seed": "seed", "duplicate": "duplicate", "reorder": "reorder", "outage": "outages",
+    "link_timeout_ms": "link_timeout_ms", "max_age_ms": "max_age_ms", "key_file": "key_file",
+    "insecure": "insecure", "cpu": "cpu", "rt_priority": "rt_priority",
+}
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What one run does, beyond the configuration: how long, and what it writes."""
+
+    duration: float | None = None
+    record: str | None = None
+    summary_json: str | None = None
+    status_file: str | None = None
+
+
+def build_parser(role: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"teleop-{role}", description=f"The {role} daemon of the bilateral teleoperation stack.")
+    p.add_argument("--config", default=f"config/{role}.yaml", help=f"YAML config (default config/{role}.yaml)")
+    p.add_argument("--scenario", help="scenario YAML: the simulated " + ("operator" if role == "master" else "obstacles"))
+    p.add_argument("--listen", help="HOST:PORT to bind (default from config, 127.0.0.1)")
+    p.add_argument("--peer", help="HOST:PORT of the other daemon")
+    p.add_argument("--rate-hz", type=float, help="control rate, Hz (default 1600)")
+    p.add_argument("--delay-ms", type=float, help="injected delay on what this side sends, ms (0-5000)")
+    p.add_argument("--jitter-ms", type=float, help="extra uniform delay 0..J ms per datagram")
+    p.add_argument("--loss", type=float, help="probability of dropping a datagram this side sends")
+    p.add_argument("--seed", type=int, help="seed of the jitter and loss draws")
+    p.add_argument("--duplicate", type=float, help="probability of sending a datagram twice")
+    p.add_argument("--reorder", action="store_true", default=None, help="let jitter reorder datagrams")
+    p.add_argument("--burst-loss", help="ENTER:EXIT Gilbert burst loss: per-datagram probability of entering / leaving a burst")
+    p.add_argument("--outage", action="append", help="START:DURATION s from the first datagram: send nothing (repeatable)")
+    p.add_argument("--link-timeout-ms", type=float, help="watchdog: link down after this long without a valid datagram")
+    p.add_argument("--max-age-ms", type=float, help="drop data older than this (0: no age check)")
+    p.add_argument("--key-file", help="pre-shared key, hex, in a file only its owner can read (chmod 600)")
+    p.add_argument("--cpu", type=int, help="pin this daemon to one CPU (e.g. master 0, slave 1)")
+    p.add_argument("--rt-priority", type=int,
+                   help="SCHED_FIFO priority 1-99 of the control loop where allowed (default 50); 0: ordinary scheduling")
+    p.add_argument("--insecure", action="store_true", default=None,
+                   help="allow a non-loopback address without a key (datagrams unauthenticated)")
+    p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
+    p.add_argument("--record", help="per-tick CSV trace")
+    p.add_argument("--summary-json", help="summary written at exit")
+    p.add_argument("--status-file", help="JSON status rewritten once a second (for healthchecks)")
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                   type=str.upper, help="log level (default INFO)")
+    return p
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, Scenario | None, RunOptions]:
+    """The side's settings: its config file with the flags laid over it, and its scenario."""
+    cfg = load_side_config(args.config, role, extra_sections=("network",), rate_hz=args.rate_hz)
+    overlay = {key: getattr(args, dest) for dest, key in FLAG_KEYS.items()}
+    names = {key: _flag(dest) for dest, key in FLAG_KEYS.items()}
+    if args.burst_loss is not None:
+        try:
+            a, b = (float(x) for x in args.burst_loss.split(":"))
+        except ValueError:
+            raise ConfigError("command line", "--burst-loss", f"must be ENTER:EXIT, got {args.burst_loss!r}") from None
+        overlay["burst_enter"], overlay["burst_exit"] = a, b
+        names["burst_enter"] = names["burst_exit"] = "--burst-loss"
+    raw = cfg.extra["network"]
+    net = read_net(Section(raw.data, raw.path, raw.prefix, overlay=overlay, overlay_names=names), role, cfg.path)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError("command line", "--duration", f"must be positive, got {args.duration}")
+    scenario = load_scenario(args.scenario) if args.scenario else None
+    if net.key_file is None and not net.insecure and not is_loopback(net.listen[0]):
+        raise StartError(f"refusing to listen on {net.listen[0]} without a key: give --key-file "
+                         "(or network.key_file), or --insecure to accept unauthenticated datagrams")
+    run = RunOptions(duration=args.duration, record=args.record, summary_json=args.summary_json,
+                     status_file=args.status_file)
+    return cfg, net, scenario, run

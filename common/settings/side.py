@@ -1,0 +1,117 @@
+"""Typed settings of one side, read from config/master.yaml or config/slave.yaml.
+
+The YAML files use degrees where a person types angles (keys ending in
+``_deg``); everything here is converted to SI units on the way in.  The ``network``
+section is read by ``common.settings.network``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..core.control import Gains, Thresholds
+from ..hal.device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT
+from ..model.dynamics import OmniParameters, PhantomOmni
+from .reader import ConfigError, Section, load_yaml
+
+ROLES = ("master", "slave")
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    constants: str = "paper"          # paper | public_copy
+    coriolis: str = "christoffel"     # christoffel | printed
+
+    def build(self, k_scale: tuple[float, ...] | None = None) -> PhantomOmni:
+        params = OmniParameters.paper() if self.constants == "paper" else OmniParameters.public_copy()
+        if k_scale is not None:
+            params = params.scaled(k_scale)
+        return PhantomOmni(params=params, coriolis_form=self.coriolis)
+
+
+@dataclass(frozen=True)
+class SimDeviceSettings:
+    substeps: int = 2
+    encoder_quantum: float = DEFAULT_ENCODER_QUANTUM
+    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
+
+
+@dataclass(frozen=True)
+class OpenHapticsSettings:
+    library: str | None = None        # path to libHD.so; else $TELEOP_LIBHD, else the loader's search
+    device_name: str = "Default Device"
+    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
+
+
+@dataclass(frozen=True)
+class SideConfig:
+    role: str
+    path: str
+    rate_hz: float = 1600.0
+    gains: Gains = field(default_factory=lambda: Gains((400.0,) * 3, (40.0,) * 3))
+    thresholds: Thresholds = field(default_factory=lambda: Thresholds.degrees(3, 7, 7))
+    estimator_bandwidth_hz: float = 20.0
+    hold_damping: tuple[float, float, float] = (0.01, 0.01, 0.005)
+    model: ModelSettings = field(default_factory=ModelSettings)
+    backend: str = "simulated"
+    simulated: SimDeviceSettings = field(default_factory=SimDeviceSettings)
+    openhaptics: OpenHapticsSettings = field(default_factory=OpenHapticsSettings)
+    extra: dict = field(default_factory=dict)
+
+
+def _read_model(sec: Section) -> ModelSettings:
+    m = ModelSettings(
+        constants=sec.string("constants", "paper", choices=("paper", "public_copy")),
+        coriolis=sec.string("coriolis", "christoffel", choices=("christoffel", "printed")),
+    )
+    sec.done()
+    return m
+
+
+def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, ...] = ("network",),
+                     rate_hz: float | None = None) -> SideConfig:
+    """Read a master or slave config.  ``extra_sections`` are handed back raw (daemon settings).
+    ``rate_hz``: the command line's ``--rate-hz``, laid over the file's ``rate_hz``."""
+    if role not in ROLES:
+        raise ValueError(role)
+    top = Section(load_yaml(path), path, overlay={"rate_hz": rate_hz}, overlay_names={"rate_hz": "--rate-hz"})
+    rate = top.number("rate_hz", 1600.0, minimum=10.0, maximum=20000.0)
+    ctl = top.section("control")
+    kp = ctl.vector("kp", default=[400.0, 400.0, 400.0], positive=True)
+    kd = ctl.vector("kd", default=[40.0, 40.0, 40.0], positive=True)
+    if role == "master":
+        thr = ctl.vector("threshold_deg", default=[3.0, 7.0, 7.0], nonneg=True)
+        thresholds = Thresholds.degrees(*thr)
+    else:
+        thresholds = Thresholds.degrees(3, 7, 7)
+    hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True)
+    ctl.done()
+    est = top.section("estimator")
+    bw = est.number("bandwidth_hz", 20.0, positive=True)
+    est.done()
+    if bw >= rate / 2:
+        raise ConfigError(path, "estimator.bandwidth_hz", f"must be below half the rate ({rate / 2} Hz), got {bw}")
+    model = _read_model(top.section("model"))
+    dev = top.section("device")
+    backend = dev.string("backend", "simulated", choices=("simulated", "openhaptics"))
+    sim = dev.section("simulated")
+    sim_s = SimDeviceSettings(
+        substeps=int(sim.number("substeps", 2, positive=True, integer=True, maximum=64)),
+        encoder_quantum=sim.number("encoder_quantum", DEFAULT_ENCODER_QUANTUM, nonneg=True),
+        torque_limit=sim.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True),
+    )
+    sim.done()
+    oh = dev.section("openhaptics")
+    oh_s = OpenHapticsSettings(
+        library=oh.string("library", None),
+        device_name=oh.string("device_name", "Default Device"),
+        torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True),
+    )
+    oh.done()
+    dev.done()
+    extra = {name: top.section(name) for name in extra_sections}  # handed back raw, checked by their reader
+    top.done()
+    return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,
+                      estimator_bandwidth_hz=bw, hold_damping=hold, model=model, backend=backend,
+                      simulated=sim_s, openhaptics=oh_s, extra=extra)
