@@ -1,4 +1,5 @@
 # make test: virtual environment + project with test dependencies + the whole test suite.
+# make test-fast: the same environment, the unit tier only (in memory, seconds).
 # make demo: virtual environment + project + both daemons over loopback UDP on the paper scenario -> out/demo/.
 # make study: the delay study (0 and 500 ms each way) -> out/study/report.md.
 PYTHON ?= python3
@@ -6,16 +7,23 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo study bench clean
+.PHONY: test test-fast demo study bench clean
 
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/omni.h
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	@# the C kernels are optional, but where a compiler exists they must have been built
+	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
+	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')"; \
+	fi
 	touch $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m unit
 
 demo: $(STAMP)
 	$(VENV)/bin/teleop-experiment --scenario config/scenarios/paper.yaml --mode realtime --out out/demo

@@ -79,6 +79,7 @@ def test_dockerfile_copies_what_the_services_need():
     assert "pip install" in text and "STOPSIGNAL SIGTERM" in text
 
 
+@pytest.mark.integration
 def test_docker_compose_config_where_available():
     docker = shutil.which("docker")
     if docker is None or subprocess.run([docker, "compose", "version"], capture_output=True).returncode != 0:

@@ -93,6 +93,7 @@ def test_missing_and_non_yaml_files(tmp_path):
         load_side_config(p, "slave")
 
 
+@pytest.mark.integration
 def test_cli_exits_2_with_one_line_naming_file_and_field(tmp_path):
     p = write(tmp_path, "master.yaml", "control: {kp: [400, -1, 400]}\n")
     r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", "config/scenarios/free.yaml",

@@ -15,6 +15,8 @@ import pytest
 
 from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait
 
+pytestmark = pytest.mark.integration
+
 FREE = "config/scenarios/free.yaml"
 CONTACT = "tests/scenarios/contact_short.yaml"
 SUMMARY_KEYS = {"ticks", "rate_hz", "period_us", "missed_ticks", "tx", "rx", "rx_rejected", "rx_stale",

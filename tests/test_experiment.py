@@ -14,6 +14,8 @@ from common.experiments.virtual import run_virtual
 from common.experiments.metrics import intervals
 from common.settings import load_scenario, load_side_config
 
+pytestmark = pytest.mark.slow
+
 MASTER = load_side_config("config/master.yaml", "master")
 SLAVE = load_side_config("config/slave.yaml", "slave")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}

@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+pytestmark = pytest.mark.integration
+
 from daemons import ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait
 
 FREE = "config/scenarios/free.yaml"

@@ -153,6 +153,7 @@ def _openhaptics_config(tmp_path, library=None):
     return cfg
 
 
+@pytest.mark.integration
 def test_the_slave_daemon_drives_the_openhaptics_backend(tmp_path, libpath):
     import json
     import os
@@ -172,6 +173,7 @@ def test_the_slave_daemon_drives_the_openhaptics_backend(tmp_path, libpath):
     assert float(last["q_s1"]) == pytest.approx(0.1) and float(last["q_s3"]) == pytest.approx(0.3)  # the fake's angles
 
 
+@pytest.mark.integration
 def test_a_daemon_without_the_library_exits_2_with_one_line(tmp_path, monkeypatch):
     import os
     import sys

@@ -32,6 +32,7 @@ def test_offloaded_trace_is_byte_identical_to_formatting_in_the_loop(tmp_path):
     assert lines[1] == "0.000000,nan,-500,0" and lines[-1].endswith(",4499,1")
 
 
+@pytest.mark.integration
 def test_a_dead_writer_is_counted_and_the_loop_goes_on(tmp_path):
     r = TraceRecorder(str(tmp_path / "t.csv"), COLUMNS, FORMATS, batch_s=0.01)
     rows = _rows(4000)
@@ -49,6 +50,7 @@ def test_a_dead_writer_is_counted_and_the_loop_goes_on(tmp_path):
     assert 0 < len(got) < 4000 and all(len(g) == 4 for g in got)
 
 
+@pytest.mark.integration
 def test_a_stalled_writer_costs_rows_not_time_and_the_stream_stays_aligned(tmp_path):
     r = TraceRecorder(str(tmp_path / "t.csv"), COLUMNS, FORMATS, batch_s=0.0, max_pending=64 << 10)
     os.kill(r._writer.pid, signal.SIGSTOP)
@@ -70,6 +72,7 @@ def test_a_stalled_writer_costs_rows_not_time_and_the_stream_stays_aligned(tmp_p
     assert all(g[1] == 0.5 and g[3] == 1 and g[0] == pytest.approx(g[2] / 1600.0, abs=1e-6) for g in got)
 
 
+@pytest.mark.integration
 def test_the_trace_survives_sigkill_of_the_daemon(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
     s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml")

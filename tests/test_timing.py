@@ -16,6 +16,7 @@ from daemons import ROOT, free_udp_port, read_csv, start, summary
 
 
 @pytest.mark.parametrize("phase", [0.0, 0.5, 0.8])
+@pytest.mark.integration
 def test_timer_expirations_fall_on_the_phase_grid(phase):
     period = 1 / 1600
     timer = PeriodicTimer(period, phase)
@@ -63,6 +64,7 @@ def _children(pid: int) -> list[int]:
 
 @pytest.mark.skipif(not _fifo_allowed(), reason="SCHED_FIFO needs CAP_SYS_NICE (root)")
 @pytest.mark.parametrize("priority", [50, 0])
+@pytest.mark.integration
 def test_the_loop_runs_under_sched_fifo_and_its_trace_writer_does_not(tmp_path, priority):
     mport, sport = free_udp_port(), free_udp_port()
     s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml", "--duration", "2.5",
@@ -85,6 +87,7 @@ def test_the_loop_runs_under_sched_fifo_and_its_trace_writer_does_not(tmp_path, 
     assert sm["gc_frozen_objects"] > 10000  # config, model, tables: never walked by the GC
 
 
+@pytest.mark.integration
 def test_the_two_daemons_tick_half_a_period_apart(tmp_path):
     """The phase grid end to end: the master's ticks at k periods of CLOCK_MONOTONIC, the slave's
     half a period later (the daemons' `t` column is that clock)."""

@@ -103,7 +103,7 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="teleop-study", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="config/scenarios/paper.yaml")
     p.add_argument("--mode", choices=("virtual", "realtime"), default="virtual")
@@ -111,7 +111,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delays", default="0,500", help="two delays each way, ms")
     p.add_argument("--master-config", default="config/master.yaml")
     p.add_argument("--slave-config", default="config/slave.yaml")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         delays = [float(x) for x in args.delays.split(",")]
         assert len(delays) == 2

@@ -25,7 +25,7 @@ from ..settings.network import NetSettings
 from ..settings.side import SideConfig
 from . import ostune
 from .recorder import TraceRecorder
-from .telemetry import Telemetry, status_record, write_json_atomic
+from .telemetry import Telemetry, daemon_summary, status_record, write_json_atomic
 
 
 class _DatagramAdapter(asyncio.DatagramProtocol):
@@ -75,7 +75,7 @@ class Daemon:
         self.qos_held = False
         self.rt_held = 0
         self._sock_inode: int | None = None
-        self._kernel_drops: int | None = None
+        self.kernel_drops: int | None = None
         self.rcvbuf: int | None = None
         self.exception: str | None = None
 
@@ -283,7 +283,7 @@ class Daemon:
                 step()
             except DeviceError as exc:
                 self.log.error("device: %s", exc)
-        self._kernel_drops = ostune.kernel_drops(self._sock_inode)
+        self.kernel_drops = ostune.kernel_drops(self._sock_inode)
         if self.transport is not None:
             if self.peer_addr is not None:
                 try:
@@ -303,23 +303,4 @@ class Daemon:
         self.log.info("%s stopped: %s after %d ticks", self.name, self.exit_reason, self.telemetry.ticks)
 
     def summary(self, now: float) -> dict:
-        c = self.side.endpoint.counters
-        net = self.net
-        return {
-            "role": self.name, "exit_reason": self.exit_reason, "rate_hz": self.cfg.rate_hz,
-            "elapsed_s": round(now - self.t_start, 6), **self.telemetry.timing(),
-            "tx": c.tx, "rx": c.rx, "rx_accepted": c.rx_accepted, "rx_rejected": c.rx_rejected,
-            "rx_stale": c.rx_stale + c.rx_duplicate, "authenticated": self.side.endpoint.key is not None,
-            "rx_duplicate": c.rx_duplicate, "rejected_by_reason": dict(c.rejected_by_reason),
-            "peer_restarts": c.peer_restarts,
-            "injected": {**net.faults.as_dict(), "dropped": self.delay_line.dropped,
-                         "duplicated": self.delay_line.duplicated, "sent_into_line": self.delay_line.sent},
-            "link_timeout_ms": net.link_timeout_ms,
-            "max_age_ms": None if net.max_age_s is None else round(net.max_age_s * 1000, 3),
-            "socket_errors": self.socket_errors, "send_errors": self.send_errors,
-            "socket_rcvbuf_bytes": self.rcvbuf, "rx_dropped_by_kernel": self._kernel_drops,
-            "cpu_latency_qos": self.qos_held,
-            "rt_priority": self.rt_held,
-            "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
-            "pid": os.getpid(), "exception": self.exception, **self.side.summary(),
-        }
+        return daemon_summary(self, now)

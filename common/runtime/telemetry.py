@@ -90,3 +90,26 @@ def status_record(role: str, state: str, ticks: int, link: str, mode: str, exit_
     """The status file's content: ``python -m common.runtime.health`` reads ``wall_time``."""
     return {"role": role, "state": state, "wall_time": time.time(), "ticks": ticks, "link": link,
             "mode": mode, "exit_reason": exit_reason, "pid": os.getpid()}
+
+
+def daemon_summary(d, now: float) -> dict:
+    """The summary a daemon (``common.runtime.daemon.Daemon``) writes at exit."""
+    c = d.side.endpoint.counters
+    net = d.net
+    return {
+        "role": d.name, "exit_reason": d.exit_reason, "rate_hz": d.cfg.rate_hz,
+        "elapsed_s": round(now - d.t_start, 6), **d.telemetry.timing(),
+        "tx": c.tx, "rx": c.rx, "rx_accepted": c.rx_accepted, "rx_rejected": c.rx_rejected,
+        "rx_stale": c.rx_stale + c.rx_duplicate, "authenticated": d.side.endpoint.key is not None,
+        "rx_duplicate": c.rx_duplicate, "rejected_by_reason": dict(c.rejected_by_reason),
+        "peer_restarts": c.peer_restarts,
+        "injected": {**net.faults.as_dict(), "dropped": d.delay_line.dropped,
+                     "duplicated": d.delay_line.duplicated, "sent_into_line": d.delay_line.sent},
+        "link_timeout_ms": net.link_timeout_ms,
+        "max_age_ms": None if net.max_age_s is None else round(net.max_age_s * 1000, 3),
+        "socket_errors": d.socket_errors, "send_errors": d.send_errors,
+        "socket_rcvbuf_bytes": d.rcvbuf, "rx_dropped_by_kernel": d.kernel_drops,
+        "cpu_latency_qos": d.qos_held, "rt_priority": d.rt_held,
+        "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
+        "pid": os.getpid(), "exception": d.exception, **d.side.summary(),
+    }

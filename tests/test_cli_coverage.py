@@ -1,0 +1,229 @@
+"""Every flag and configuration key the docs name (README.md, docs/config.md) and every flag
+of every console script, run for real through the installed console scripts.
+
+The runs below are the record: ``test_every_documented_flag_and_key_is_run`` fails when a
+flag or key is documented (or added to a parser) without a run that uses it.  A flag that
+is only parsed proves nothing: the status-file crash went out because no run used
+``--status-file``.
+"""
+
+import json
+import os
+import re
+import secrets
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from daemons import ROOT, free_udp_port, read_csv
+
+pytestmark = pytest.mark.integration
+
+BIN = Path(sys.executable).parent
+SHORT = "tests/scenarios/contact_short.yaml"
+RUNS: dict[str, list[list[str]]] = {}  # program -> the argument lists run by this module
+
+
+def script(name: str) -> list[str]:
+    exe = BIN / name
+    assert exe.exists(), f"console script {name} is not installed in {BIN}"
+    return [str(exe)]
+
+
+def run(name: str, args: list[str], timeout: float = 120, env=None, **kw) -> subprocess.CompletedProcess:
+    RUNS.setdefault(name, []).append(args)
+    return subprocess.run(script(name) + args, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
+                          env=env, **kw)
+
+
+def popen(name: str, args: list[str], log: Path) -> subprocess.Popen:
+    RUNS.setdefault(name, []).append(args)
+    return subprocess.Popen(script(name) + args, cwd=ROOT, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+
+
+def _flatten(d, prefix=""):
+    out = set()
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        out.add(key)
+        if isinstance(v, dict):
+            out |= _flatten(v, key + ".")
+    return out
+
+
+def side_config(role: str, tmp: Path, key_file: Path) -> dict:
+    """A config that sets every key of docs/config.md for ``role``, each to a working value."""
+    cfg = {
+        "rate_hz": 1600,
+        "control": {"kp": [400, 400, 400], "kd": [40, 40, 40], "hold_damping": [0.01, 0.01, 0.005]},
+        "estimator": {"bandwidth_hz": 20},
+        "model": {"constants": "public_copy" if role == "slave" else "paper", "coriolis": "christoffel"},
+        "device": {"backend": "simulated",
+                   "simulated": {"substeps": 2, "encoder_quantum": 4e-4, "torque_limit": [0.35, 0.35, 0.35]},
+                   "openhaptics": {"library": "/nonexistent/libHD.so", "device_name": "Default Device",
+                                   "torque_limit": [0.3, 0.3, 0.3]}},
+        "network": {"listen": "127.0.0.1:1", "peer": "127.0.0.1:2", "delay_ms": 5, "jitter_ms": 0, "loss": 0,
+                    "burst_enter": 0.0, "burst_exit": 1.0, "duplicate": 0, "reorder": False,
+                    "outages": [[1.5, 0.01]], "seed": 1, "link_timeout_ms": 150, "max_age_ms": 0,
+                    "hello_interval_ms": 50, "key_file": str(key_file), "insecure": False,
+                    "timer": "sleep" if role == "master" else "timerfd", "pm_qos": role == "slave",
+                    "rt_priority": 0, "tick_phase": 0.0 if role == "master" else 0.5, "cpu": None},
+    }
+    if role == "master":
+        cfg["control"]["threshold_deg"] = [3, 7, 7]
+    return cfg
+
+
+SCENARIO = {
+    "name": "every_key", "duration_s": 2.0, "delay_ms": 20, "startup_s": 0.5,
+    "operator": {"waypoints_deg": [[0.0, 0, 30, 20], [1.0, 10, 32, 22], [2.0, 0, 30, 20]],
+                 "sines": [{"joint": 3, "amplitude_deg": 2, "period_s": 1.0, "phase_deg": 10, "start_s": 0.2}],
+                 "hand": {"stiffness": [4, 4, 4], "damping": [0.06, 0.06, 0.04], "gravity_support": 1.0}},
+    "obstacles": [{"type": "joint_wall", "joint": 1, "side": "upper", "position_deg": 6, "stiffness": 4.0,
+                   "damping": 0.02},
+                  {"type": "sponge", "point": [0.0, 0.2, 0.0], "normal": [0, -1, 0], "stiffness": 120,
+                   "damping": 2, "friction": 1}],
+    "model_error": {"k_scale": [1.02] * 10, "viscous": [2e-4] * 3, "coulomb": [3e-3] * 3},
+    "slave_start_deg": [0, 30, 20],
+}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    key = tmp / "teleop.key"
+    key.write_text(secrets.token_hex(32) + "\n")
+    key.chmod(0o600)
+    paths = {"key": key}
+    for role in ("master", "slave"):
+        p = tmp / f"{role}.yaml"
+        p.write_text(yaml.safe_dump(side_config(role, tmp, key)))
+        paths[role] = p
+    sc = tmp / "every_key.yaml"
+    sc.write_text(yaml.safe_dump(SCENARIO))
+    paths["scenario"] = sc
+    return tmp, paths
+
+
+def test_the_daemons_run_with_every_flag_and_every_key(files):
+    tmp, f = files
+    mport, sport = free_udp_port(), free_udp_port()
+    common = ["--scenario", str(f["scenario"]), "--rate-hz", "1600", "--duration", "2.5", "--log-level", "INFO"]
+    s = popen("teleop-slave", ["--config", str(f["slave"]), "--listen", f"127.0.0.1:{sport}",
+                               "--peer", f"127.0.0.1:{mport}", "--record", str(tmp / "slave.csv"),
+                               "--summary-json", str(tmp / "slave.json"), "--status-file", str(tmp / "slave.status"),
+                               *common], tmp / "slave.log")
+    m = popen("teleop-master", ["--config", str(f["master"]), "--listen", f"127.0.0.1:{mport}",
+                                "--peer", f"127.0.0.1:{sport}", "--record", str(tmp / "master.csv"),
+                                "--summary-json", str(tmp / "master.json"), "--status-file", str(tmp / "master.status"),
+                                "--delay-ms", "10", "--jitter-ms", "2", "--loss", "0.01", "--seed", "7",
+                                "--duplicate", "0.01", "--reorder", "--burst-loss", "0.001:0.5",
+                                "--outage", "1.0:0.01", "--link-timeout-ms", "100", "--max-age-ms", "200",
+                                "--key-file", str(f["key"]), "--cpu", str(min(os.sched_getaffinity(0))),
+                                "--rt-priority", "0", "--insecure", *common], tmp / "master.log")
+    # while they run, the healthcheck that compose uses says healthy
+    healthy = {}
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and len(healthy) < 2 and m.poll() is None:
+        for role in ("master", "slave"):
+            r = subprocess.run([sys.executable, "-m", "common.runtime.health", str(tmp / f"{role}.status")],
+                               cwd=ROOT, capture_output=True, text=True)
+            if r.returncode == 0:
+                healthy[role] = r.stdout
+        time.sleep(0.2)
+    assert m.wait(30) == 0 and s.wait(30) == 0, (tmp / "master.log").read_text()[-2000:]
+    assert set(healthy) == {"master", "slave"}
+    for role in ("master", "slave"):
+        status = json.loads((tmp / f"{role}.status").read_text())
+        assert status["state"] == "stopped" and status["exit_reason"] == "duration" and status["role"] == role
+        assert "Traceback" not in (tmp / f"{role}.log").read_text()
+    ms, ss = (json.loads((tmp / f"{r}.json").read_text()) for r in ("master", "slave"))
+    inj = ms["injected"]
+    assert (inj["delay_ms"], inj["jitter_ms"], inj["loss"], inj["seed"], inj["duplicate"], inj["reorder"]) == \
+        (10.0, 2.0, 0.01, 7, 0.01, True)
+    assert inj["burst"] == [0.001, 0.5] and inj["outages"] == [[1.0, 0.01]]
+    assert ms["link_timeout_ms"] == 100 and ms["max_age_ms"] == 200 and ms["rt_priority"] == 0
+    assert ms["authenticated"] and ss["authenticated"] and ms["rate_hz"] == 1600
+    assert ms["listen"] == f"127.0.0.1:{mport}" and ss["peer"] == f"127.0.0.1:{mport}"
+    # the slave's file values where no flag overrides them
+    assert ss["injected"]["delay_ms"] == 5 and ss["injected"]["outages"] == [[1.5, 0.01]]
+    assert ss["link_timeout_ms"] == 150 and ss["max_age_ms"] is None and ss["cpu_latency_qos"] in (True, False)
+    assert ms["cpu_latency_qos"] is False  # pm_qos: false
+    assert "pinned to CPU" in (tmp / "master.log").read_text()
+    header, rows = read_csv(tmp / "slave.csv")
+    assert len(rows) > 1000 and any(r[header.index("link_ok")] == 1.0 for r in rows)
+    assert ss["rx_accepted"] > 500 and ms["rx_accepted"] > 500
+
+
+def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path):
+    tmp, f = files
+    for m in ("master", "slave"):  # the experiment's configs without the daemons' key and addresses
+        cfg = side_config(m, tmp, f["key"])
+        cfg["network"] = {k: v for k, v in cfg["network"].items() if k not in ("key_file", "listen", "peer")}
+        (tmp_path / f"{m}.yaml").write_text(yaml.safe_dump(cfg))
+    cfgs = ["--master-config", str(tmp_path / "master.yaml"), "--slave-config", str(tmp_path / "slave.yaml")]
+    r = run("teleop-experiment", ["--scenario", str(f["scenario"]), "--delay-ms", "100", "--mode", "virtual",
+                                  "--out", str(tmp_path / "v"), "--quiet", "--no-figures", *cfgs])
+    assert r.returncode == 0, r.stderr
+    sv = json.loads((tmp_path / "v" / "summary.json").read_text())
+    assert sv["delay_ms_each_way"] == 100 and not (tmp_path / "v" / "joint1.png").exists()
+    ports = f"{free_udp_port()},{free_udp_port()}"
+    r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
+                                  "--out", str(tmp_path / "rt"), *cfgs], timeout=90)
+    assert r.returncode == 0, r.stderr
+    assert all((tmp_path / "rt" / f"joint{j}.png").exists() for j in (1, 2, 3))
+    shutil.rmtree(tmp_path / "v", ignore_errors=True)
+    for j in (1, 2, 3):
+        (tmp_path / "rt" / f"joint{j}.png").unlink()
+    r = run("teleop-plot", [str(tmp_path / "rt")])
+    assert r.returncode == 0 and all((tmp_path / "rt" / f"joint{j}.png").exists() for j in (1, 2, 3))
+    r = run("teleop-study", ["--scenario", str(f["scenario"]), "--mode", "virtual", "--out", str(tmp_path / "st"),
+                             "--delays", "0,100", *cfgs])
+    assert r.returncode == 0, r.stderr
+    assert "t_e per episode" in (tmp_path / "st" / "report.md").read_text()
+
+
+def _documented_flags() -> set[str]:
+    text = (ROOT / "README.md").read_text() + (ROOT / "docs" / "config.md").read_text()
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text))
+
+
+def _documented_keys() -> set[str]:
+    keys = set()
+    for line in (ROOT / "docs" / "config.md").read_text().splitlines():
+        if line.startswith("| `"):
+            first = line.split("|")[1]
+            keys |= set(re.findall(r"`([a-z_][a-z0-9_.]*)`", first))
+    return keys
+
+
+def _parser_flags() -> dict[str, set[str]]:
+    from common.experiments.cli import build_parser as experiment
+    from common.experiments.study import build_parser as study
+    from common.settings.cli import build_parser as daemon
+    out = {}
+    # both daemons have one parser (common.settings.cli): its flags count as run when either daemon runs them
+    for prog, p in (("daemons", daemon("master")), ("teleop-experiment", experiment()), ("teleop-study", study())):
+        out[prog] = {o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"}
+    return out
+
+
+def test_every_documented_flag_and_key_is_run():
+    if not RUNS:
+        pytest.skip("run with the rest of this module: the record of runs is filled by the tests above")
+    used = {prog: {a for args in runs for a in args if a.startswith("--")} for prog, runs in RUNS.items()}
+    used["daemons"] = used.get("teleop-master", set()) | used.get("teleop-slave", set())
+    everything = set().union(*used.values())
+    missing = sorted(_documented_flags() - everything)
+    assert not missing, f"documented flags no test runs: {missing}"
+    for prog, flags in _parser_flags().items():
+        assert flags <= used.get(prog, set()), f"{prog}: flags never run: {sorted(flags - used.get(prog, set()))}"
+    keys = _flatten(side_config("master", Path("."), Path("k"))) | _flatten(side_config("slave", Path("."), Path("k")))
+    keys |= _flatten(SCENARIO)
+    missing = sorted(k for k in _documented_keys() if k not in keys)
+    assert not missing, f"documented keys no run sets: {missing}"
