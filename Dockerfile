@@ -1,14 +1,18 @@
 # One image for both daemons; docker-compose.yml runs it twice (master, slave).
-# Stage 1 builds the wheel with the compiled kernels (common/_plant.c, common/_ctc.c):
+# Stage 1 builds the wheel with the compiled kernels (common/model/_plant.c, common/model/_control.c):
 # the slim image has no C compiler, and without them the same code runs in Python, slower.
 FROM python:3.11 AS build
 WORKDIR /src
 COPY pyproject.toml setup.py README.md ./
+# the dependencies first, in a layer of their own: a change to the sources does not fetch them again
+RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+        > /tmp/requirements.txt \
+    && pip wheel --no-cache-dir --wheel-dir /wheels -r /tmp/requirements.txt
 COPY common ./common
 COPY master ./master
 COPY slave ./slave
-RUN pip wheel --no-cache-dir --wheel-dir /wheels . \
-    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if any('_ctc' in x for x in n) and any('_plant' in x for x in n) else 'compiled kernels missing from the wheel')"
+RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels . \
+    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_control', 'model/_plant', 'model/_wire')) else 'compiled kernels missing from the wheel')"
 
 FROM python:3.11-slim
 WORKDIR /app

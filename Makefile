@@ -2,12 +2,13 @@
 # make test-fast: the same environment, the unit tier only (in memory, seconds).
 # make demo: virtual environment + project + both daemons over loopback UDP on the paper scenario -> out/demo/.
 # make study: the delay study (0 and 500 ms each way) -> out/study/report.md.
+# make compose: the delay experiment in two containers (DELAY_MS, default 500) -> out/compose/, exit codes checked.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast demo study bench clean
+.PHONY: test test-fast demo study compose bench clean
 
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/omni.h
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +31,23 @@ demo: $(STAMP)
 
 study: $(STAMP)
 	$(VENV)/bin/teleop-study --scenario config/scenarios/paper.yaml --mode virtual --out out/study
+
+COMPOSE ?= $(shell docker compose version >/dev/null 2>&1 && echo "docker compose" || echo docker-compose)
+DELAY_MS ?= 500
+
+# a real-time budget for each container where the host's dockerd has one to give (cgroup v1,
+# dockerd --cpu-rt-runtime): SCHED_FIFO in the containers (docs/performance.md); else none
+CPU_RT_RUNTIME ?= $(shell test "$$(cat /sys/fs/cgroup/cpu/docker/cpu.rt_runtime_us 2>/dev/null || echo 0)" -ge 800000 && echo 400ms || echo 0ms)
+
+compose:
+	mkdir -p out/compose
+	DELAY_MS=$(DELAY_MS) CPU_RT_RUNTIME=$(CPU_RT_RUNTIME) $(COMPOSE) up --build
+	@for s in slave master report; do \
+	  c=$$($(COMPOSE) ps -a -q $$s 2>/dev/null || $(COMPOSE) ps -q $$s); \
+	  code=$$(docker inspect -f '{{.State.ExitCode}}' $$c); \
+	  echo "compose: $$s exited $$code"; test "$$code" = 0 || exit 1; \
+	done
+	@ls out/compose/trace.csv out/compose/summary.json out/compose/joint1.png
 
 bench: $(STAMP)
 	$(PY) bench/virtual_speed.py

@@ -1,5 +1,6 @@
 # The compiled kernels are optional: without a C compiler the package still installs and
 # the same code runs in Python.  common/model/_plant.c is the simulator's physics step,
+# common/model/_wire.c the datagram decoder,
 # common/model/_control.c the control core's computed torque and tracking filter; both take
 # the model's formulas from common/model/omni.h, and tests hold each equal to its Python
 # reference.  -ffp-contract=off: no fused multiply-add where Python rounds twice.
@@ -13,4 +14,5 @@ setup(ext_modules=[
               include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
     Extension("common.model._control", sources=["common/model/_control.c"], depends=HEADERS,
               include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
+    Extension("common.model._wire", sources=["common/model/_wire.c"], optional=True, extra_compile_args=FLAGS),
 ])

@@ -7,11 +7,21 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from common.core.messages import MasterState, SlaveErrors
+from common.core.wire import crc
 from common.core.protocol import (BYE, ERRORS, HELLO, LINK_TRANSITIONS, MAX_DATAGRAM, STATE, VERSION, Endpoint,
                              ErrorsReceived, Link, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession, Rejected,
                                   StateReceived)
 
 Z = (0.0, 0.0, 0.0)
+
+
+def seal(body: bytes) -> bytes:
+    """A keyless datagram from its body: what a peer (or a relay that rewrites) sends."""
+    return body + crc(body)
+
+
+def fields_of(datagram: bytes) -> list:
+    return msgpack.unpackb(datagram[:-4])
 
 
 def state(seq, q=(0.1, 0.2, 0.3)):
@@ -49,8 +59,9 @@ def test_datagram_is_small_and_self_contained():
     m = Endpoint("master")
     d = m.encode_state(state(1), 0.0)
     assert len(d) < 128
-    fields = msgpack.unpackb(d)
-    assert fields[:2] == [VERSION, STATE] and fields[2] == m.session and fields[3] == 0 and fields[4] == 1
+    assert d[-4:] == crc(d[:-4])  # integrity without a key: CRC-32 of the body
+    fields = fields_of(d)
+    assert VERSION == 2 and fields[:2] == [VERSION, STATE] and fields[2] == m.session and fields[3] == 0 and fields[4] == 1
     assert len(fields) == 16
 
 
@@ -67,11 +78,12 @@ def test_stale_and_duplicate_datagrams_are_dropped_and_counted():
 
 
 @pytest.mark.parametrize("mutate, reason", [
-    (lambda f: f.__setitem__(0, 2), "version"),
+    (lambda f: f.__setitem__(0, 1), "version"),  # a version-1 peer
+    (lambda f: f.__setitem__(0, 3), "version"),
     (lambda f: f.__setitem__(1, 9), "type"),
     (lambda f: f.pop(), "shape"),  # 15 elements: not an array header a valid datagram has
     (lambda f: f.__setitem__(1, HELLO), "length"),
-    (lambda f: f.__setitem__(2, "x"), "not_msgpack"),  # strings are refused by the decoder itself
+    (lambda f: f.__setitem__(2, "x"), "header_field"),
     (lambda f: f.__setitem__(2, 0), "header_field"),
     (lambda f: f.__setitem__(3, -1), "header_field"),
     (lambda f: f.__setitem__(4, -1), "header_field"),
@@ -79,18 +91,23 @@ def test_stale_and_duplicate_datagrams_are_dropped_and_counted():
     (lambda f: f.__setitem__(5, float("nan")), "header_field"),
     (lambda f: f.__setitem__(5, 1), "header_field"),
     (lambda f: f.__setitem__(8, float("inf")), "payload"),
-    (lambda f: f.__setitem__(9, "a"), "not_msgpack"),
+    (lambda f: f.__setitem__(9, "a"), "payload"),
+    (lambda f: f.__setitem__(9, ""), "payload"),
+    (lambda f: f.__setitem__(9, {}), "payload"),
     (lambda f: f.__setitem__(9, True), "payload"),
+    (lambda f: f.__setitem__(7, 1e306), "implausible_position"),
+    (lambda f: f.__setitem__(12, 1e4), "implausible_velocity"),
+    (lambda f: f.__setitem__(15, -1e5), "implausible_acceleration"),
     (lambda f: f.__setitem__(3, 12345), "unbound"),
     (lambda f: f.__setitem__(1, ERRORS) or f.append(0), "wrong_direction"),
 ])
 def test_malformed_datagrams_are_rejected_with_their_reason(mutate, reason):
     m, s = pair()
     s.link = Link.WAITING
-    fields = msgpack.unpackb(m.encode_state(state(1), 0.0))
+    fields = fields_of(m.encode_state(state(1), 0.0))
     mutate(fields)
     before = s.counters.rx_rejected
-    assert s.receive_datagram(msgpack.packb(fields), 0.0) == [Rejected(reason)]
+    assert s.receive_datagram(seal(msgpack.packb(fields)), 0.0) == [Rejected(reason)]
     assert s.counters.rx_rejected == before + 1 and s.counters.rejected_by_reason == {reason: 1}
     assert s.link is Link.WAITING
 
@@ -99,10 +116,47 @@ def test_junk_oversize_and_empty_are_rejected():
     s = Endpoint("slave")
     for data, reason in ((b"\xc1", "shape"), (b"", "size"), (b"\x00" * (MAX_DATAGRAM + 1), "size"),
                          (msgpack.packb({"a": 1}), "shape"), (msgpack.packb([1, 2]), "shape"),
-                         (msgpack.packb("x" * 10), "shape"), (b"\x97\xc1", "not_msgpack"),
-                         (b"\xdc\x00\x10" + b"\xc1" * 16, "not_msgpack")):
+                         (msgpack.packb("x" * 10), "shape"), (b"\x97\xc1", "integrity"),
+                         (seal(b"\x97\xc1"), "not_msgpack"), (b"\xdc\x00\x10" + b"\xc1" * 16, "integrity"),
+                         (seal(b"\xdc\x00\x10" + b"\xc1" * 16), "not_msgpack"),
+                         (seal(msgpack.packb([2, 2, 1, 0, 1, 0.0, 0] + [0.0] * 9) + b"\x00"), "not_msgpack")):
         assert s.receive_datagram(data, 0.0) == [Rejected(reason)], data
-    assert s.counters.rx_rejected == 8 and s.counters.rx == 8
+    assert s.counters.rx_rejected == 11 and s.counters.rx == 11
+
+
+def test_every_keyless_datagram_carries_an_integrity_check_and_a_version_1_peer_is_named():
+    m, s = pair()
+    d = bytearray(m.encode_state(state(1), 0.0))
+    d[20] ^= 0x04  # one bit of a float
+    assert s.receive_datagram(bytes(d), 0.0) == [Rejected("integrity")]
+    v1 = msgpack.packb([1, STATE, m.session, s.session, 2, 0.0, 0] + [0.1] * 9)  # version 1 had no trailer
+    assert s.receive_datagram(v1, 0.0) == [Rejected("version")]
+    assert s.counters.rejected_by_reason == {"integrity": 1, "version": 1}
+
+
+def test_float32_is_refused_where_the_format_says_float64():
+    m, s = pair()
+    f = fields_of(m.encode_state(state(1), 0.0))
+    body = msgpack.packb(f, use_single_float=True)  # every float as float32
+    assert s.receive_datagram(seal(body), 0.0) == [Rejected("header_field")]
+    f[5] = 1.5  # t_send float64, payload float32
+    head = msgpack.packb(f[:7])[1:]
+    tail = b"".join(msgpack.packb(x, use_single_float=True) for x in f[7:])
+    assert s.receive_datagram(seal(b"\xdc\x00\x10" + head + tail), 0.0) == [Rejected("payload")]
+
+
+def test_a_seq_far_ahead_is_refused_and_does_not_poison_the_window():
+    m, s = pair()
+    for i in range(1, 11):
+        s.receive_datagram(m.encode_state(state(i), i / 1600), i / 1600)
+    f = fields_of(m.encode_state(state(11), 11 / 1600))
+    f[4] += 65000  # one flipped high byte of the seq, re-checksummed
+    assert s.receive_datagram(seal(msgpack.packb(f)), 11 / 1600) == [Rejected("seq_jump")]
+    evs = s.receive_datagram(m.encode_state(state(12), 12 / 1600), 12 / 1600)
+    assert any(isinstance(e, StateReceived) for e in evs) and s.peer_seq == 12
+    # a genuine gap (an outage of 2 s at 1600 Hz) is no jump
+    evs = s.receive_datagram(m.encode_state(state(12 + 3200), 2.0), 2.0)
+    assert any(isinstance(e, StateReceived) for e in evs)
 
 
 def test_link_goes_down_on_silence_and_comes_back():
@@ -231,7 +285,7 @@ scalar = st.one_of(st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=True, all
 def test_fuzz_header_and_payload_fields_never_raise(fields, mtype):
     s = Endpoint("slave")
     s.peer_session = 7
-    data = msgpack.packb([VERSION, mtype, 7, s.session] + fields)
+    data = seal(msgpack.packb([VERSION, mtype, 7, s.session] + fields))
     for ev in s.receive_datagram(data, 0.0):
         if isinstance(ev, StateReceived):
             assert all(math.isfinite(x) for v in (ev.msg.q, ev.msg.qd, ev.msg.qdd) for x in v)

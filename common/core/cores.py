@@ -62,6 +62,10 @@ class SlaveCore:
         self._t_prev: float | None = None
         self._tripped_until = -math.inf
         self.limit_reason: str | None = None
+        self._tau: Vec3 | None = None     # the torque of the last tick (None before the first)
+        self._resume_offset: Vec3 = ZERO3  # last torque minus hold torque when RESUMING began
+        self._soft_from: Vec3 | None = None  # the torque held when the link was lost, faded out into the hold
+        self._t_soft = 0.0
         # the joint ranges widened by the safety margin, computed once: checked every tick
         lim, mg = model.limits, self.safety.range_margin
         self._range = (lim.lower[0] - mg, lim.lower[1] - mg, lim.lower[2] - mg,
@@ -75,6 +79,10 @@ class SlaveCore:
             if new is SlaveMode.RESUMING:
                 self._ref = list(self.last[0])
                 self._t_resume = now
+                # the blend into eq 24 starts from the torque actually commanded last tick
+                h = self.hold_torque_now()
+                t = self._tau if self._tau is not None else h
+                self._resume_offset = (t[0] - h[0], t[1] - h[1], t[2] - h[2])
             self.mode = new
 
     def on_state(self, msg: MasterState, now: float) -> bool:
@@ -86,9 +94,29 @@ class SlaveCore:
         return True
 
     def link_lost(self, now: float) -> None:
-        """The link went down (or the peer left or restarted): hold, forget the master's state."""
+        """The link went down (or the peer left or restarted): hold, forget the master's state.
+
+        Out of TRACKING or RESUMING the hold is entered smoothly: the last torque fades into
+        the hold torque over ``ramp_s`` (a bounded torque rate), so a burst of loss is no
+        torque step.  A limit or fault trip (``trip``) holds at once."""
         self.latest = None
+        if self.mode in (SlaveMode.TRACKING, SlaveMode.RESUMING) and self._tau is not None:
+            self._soft_from = self._tau
+            self._t_soft = now
         self._event("link_lost", now)
+
+    def trip(self, reason: str, now: float) -> None:
+        """A fault the side found (a non-finite torque): hold at once, latched for ``quiet_s``."""
+        if self.limit_reason is None:
+            self.limit_reason = reason
+        self._soft_from = None
+        self._tripped_until = now + self.safety.quiet_s
+        self._event("limit", now)
+
+    def hold_torque_now(self) -> Vec3:
+        """The hold torque at the last estimate: the safe command when a tick's torque is unusable."""
+        qs, qsd, _ = self.last
+        return self._hold_torque(qs, qsd)
 
     def _hold_torque(self, qs: Vec3, qsd: Vec3) -> Vec3:
         g = gravity3(self.model.params.k, qs[1], qs[2])
@@ -111,13 +139,19 @@ class SlaveCore:
         self._t_prev = now
         reason = self._limits_ok(qs, qsd)
         if reason is not None:
-            if self.limit_reason is None:
-                self.limit_reason = reason
-            self._tripped_until = now + self.safety.quiet_s
-            self._event("limit", now)
+            self.trip(reason, now)
         m = self.latest
         if m is None or now < self._tripped_until:
             hold = self._hold_torque(qs, qsd)
+            if self._soft_from is not None:
+                a = (now - self._t_soft) / self.safety.ramp_s
+                if a >= 1.0 or m is not None:
+                    self._soft_from = None
+                else:
+                    f = self._soft_from
+                    hold = (hold[0] + (1.0 - a) * (f[0] - hold[0]), hold[1] + (1.0 - a) * (f[1] - hold[1]),
+                            hold[2] + (1.0 - a) * (f[2] - hold[2]))
+            self._tau = hold
             if m is None:
                 return hold, None
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
@@ -131,6 +165,7 @@ class SlaveCore:
             tau = out.tau
         else:
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
+        self._tau = tau
         self.e = out.e
         self.seq += 1
         return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
@@ -166,7 +201,9 @@ class SlaveCore:
             return out.tau, out
         target = self.law.compute((ref[0], ref[1], ref[2]), (rd[0], rd[1], rd[2]), m.qdd, qs, qsd, qsdd)
         hold = self._hold_torque(qs, qsd)
-        tau = tuple(h + alpha * (t - h) for h, t in zip(hold, target.tau))
+        off = self._resume_offset
+        base = tuple(h + (1.0 - alpha) * o for h, o in zip(hold, off))
+        tau = tuple(b + alpha * (t - b) for b, t in zip(base, target.tau))
         # the errors sent are against the master's state, flagged RESUMING: the master gives no feedback on them
         out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
         return tau, out
@@ -190,14 +227,12 @@ class MasterCore:
         self.last: tuple[Vec3, Vec3, Vec3] = (ZERO3, ZERO3, ZERO3)
         self.mode = MasterMode.WAITING
         self.transitions: list[tuple[float, str, str, str]] = []
-        self._t_link_up = -math.inf
+        self._t_link_up = math.inf  # when the slave last began to report TRACKING
 
     def _event(self, event: str, now: float) -> None:
         new = MASTER_TRANSITIONS[(self.mode, event)]
         if new is not self.mode:
             self.transitions.append((now, self.mode.name, event, new.name))
-            if new is MasterMode.FEEDBACK:
-                self._t_link_up = now
             self.mode = new
 
     def link_lost(self, now: float) -> None:
@@ -224,7 +259,10 @@ class MasterCore:
             tau = ZERO3
             self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3
             self.active = (False, False, False)
+            self._t_link_up = math.inf  # the ramp starts when the slave tracks again, not at link-up
         else:
+            if self._t_link_up == math.inf:
+                self._t_link_up = now
             qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
             out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
             tau, self.e, self.active = out.tau, out.e, out.active

@@ -11,20 +11,10 @@ The link is UP only while bound data (STATE or ERRORS) arrives: a HELLO binds th
 sessions but raises nothing, so under a long delay the link comes up when the first data
 arrives, a delay later, and the watchdog never sees a HELLO followed by silence.
 
-Datagram: one msgpack array, self-contained, followed by a MAC when a key is set::
-
-    [version, type, session, peer_session, seq, t_send, answers, *payload] || HMAC-SHA256(key, body)[:16]
-
-``version`` = 1; ``type`` 1 HELLO, 2 STATE, 3 ERRORS, 4 BYE; ``session`` a random
-63-bit id drawn at every start of the sender; ``peer_session`` the receiver's session
-as the sender last heard it (0 before it has): STATE and ERRORS are accepted only when
-it is the receiver's current session, so nothing recorded in an earlier session of the
-receiver can be replayed into this one; ``seq`` the sequence number of the STATE or ERRORS
-(the control core's counter, 1, 2, ... per session; HELLO and BYE repeat the last
-one sent and are exempt from the sequence check); ``t_send`` the sender's monotonic clock, s;
-``answers`` the seq of the STATE an ERRORS was computed from (0 otherwise).
-STATE payload: q1..3, qd1..3, qdd1..3 (9 float64); ERRORS payload: e1..3,
-ed1..3, edd1..3 (9 float64) and the slave status (int).
+The datagram format (version 2: a msgpack array and an integrity trailer, CRC-32 or a
+MAC) and its strict decoder are in ``wire``; the bounds a message must satisfy before use
+in ``plausibility``.  docs/protocol.md is the specification, with the receive checks in
+their order.
 """
 
 from __future__ import annotations
@@ -39,17 +29,17 @@ from typing import NamedTuple, Union
 
 import msgpack
 
-from .messages import MasterState, SlaveErrors
+from .messages import MasterState, SlaveErrors, new as _new
+from .plausibility import Bounds
+from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
+                   decode, version_of)
 
-VERSION = 1
-HELLO, STATE, ERRORS, BYE = 1, 2, 3, 4
-MAX_DATAGRAM = 512
-_HEADER = 7
-MAC_LEN = 16
+__all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS"]
+
 WINDOW = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
-_LENGTHS = {HELLO: _HEADER, BYE: _HEADER, STATE: _HEADER + 9, ERRORS: _HEADER + 10}
-_U63 = (1 << 63) - 1
-_FIRST_BYTES = frozenset((0x90 | _HEADER, 0xDC))
+WINDOW_MASK = (1 << WINDOW) - 1
+MAX_RATE_HZ = 20000.0  # the fastest a peer can count its seq (the settings' maximum rate)
+SEQ_SLACK = 2 * WINDOW  # a seq may lead the elapsed time by this much (queued, reordered)
 
 
 def new_session_id() -> int:
@@ -136,24 +126,12 @@ class Counters:
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
 
 
-def _unpack(data: bytes):
-    return msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True,
-                           max_str_len=0, max_bin_len=0, max_array_len=32, max_map_len=0, max_ext_len=0)
-
-
-def _finite_floats(values) -> bool:
-    for v in values:
-        if type(v) is not float or not math.isfinite(v):
-            return False
-    return True
-
-
 class Endpoint:
     """One side of the link.  ``role`` is "master" (sends STATE, takes ERRORS) or "slave"."""
 
     def __init__(self, role: str, session: int | None = None, link_timeout_s: float = 0.025,
                  key: bytes | None = None, max_age_s: float | None = None,
-                 hello_interval_s: float = 0.1) -> None:
+                 hello_interval_s: float = 0.1, bounds: Bounds | None = None) -> None:
         if role not in ("master", "slave"):
             raise ValueError(role)
         if key is not None and len(key) < 16:
@@ -172,6 +150,9 @@ class Endpoint:
         self.link = Link.WAITING
         self.counters = Counters()
         self.hello_interval = float(hello_interval_s)
+        self.bounds = bounds or Bounds()
+        self._t_seq = -math.inf  # when peer_seq was last set (or the session learnt): bounds a seq jump
+        self._trailer = MAC_LEN if key is not None else CRC_LEN
         self._next_hello = -math.inf
         self._next_hello_reply = -math.inf
         self._packer = msgpack.Packer(use_bin_type=True, use_single_float=False)
@@ -205,7 +186,7 @@ class Endpoint:
         The asyncio endpoint calls it first, before reading the clock, so that a flood
         costs as little per datagram as the event loop allows.
         """
-        if data and len(data) <= MAX_DATAGRAM and data[0] in _FIRST_BYTES:
+        if data and len(data) <= MAX_DATAGRAM and data[0] in FIRST_BYTES:
             return False
         c = self.counters
         c.rx += 1
@@ -215,49 +196,39 @@ class Endpoint:
         return True
 
     def receive_datagram(self, data: bytes, now: float) -> list[Event]:
-        """Parse and check one datagram; every outcome is counted, nothing raises."""
+        """Check one datagram in the documented order; every outcome is counted, nothing raises."""
         self.counters.rx += 1
-        if not isinstance(data, (bytes, bytearray, memoryview)) or len(data) > MAX_DATAGRAM or len(data) == 0:
+        if type(data) is not bytes:
+            if not isinstance(data, (bytearray, memoryview)):
+                return [self._reject("size")]
+            data = bytes(data)
+        n = len(data)
+        if n == 0 or n > MAX_DATAGRAM:
             return [self._reject("size")]
-        data = bytes(data)
         # every valid body starts with a msgpack array header of 7 (fixarray) or 16-17
         # (array16) elements: refusing anything else here costs a byte compare, which keeps
         # a flood of junk from delaying the real datagrams queued behind it
-        if data[0] not in _FIRST_BYTES:
+        if data[0] not in FIRST_BYTES:
             return [self._reject("shape")]
+        v = version_of(data)
+        if v is not None and v != VERSION:
+            return [self._reject("version")]  # a peer of another version: one clear reason
+        t = self._trailer
+        if n <= t:
+            return [self._reject("mac" if self.key is not None else "integrity")]
+        body, check = data[:-t], data[-t:]
         if self.key is not None:
-            if len(data) <= MAC_LEN:
+            if not hmac.compare_digest(check, hmac.new(self.key, body, hashlib.sha256).digest()[:MAC_LEN]):
                 return [self._reject("mac")]
-            body, mac = data[:-MAC_LEN], data[-MAC_LEN:]
-            if not hmac.compare_digest(mac, hmac.new(self.key, body, hashlib.sha256).digest()[:MAC_LEN]):
-                return [self._reject("mac")]
-            data = body
-        try:
-            d = _unpack(data)
-        except Exception:  # msgpack raises several types on junk: all mean the same here
-            return [self._reject("not_msgpack")]
-        if type(d) is not list or len(d) < _HEADER:
-            return [self._reject("shape")]
-        version, mtype, session, echo, seq, t_send, answers = d[:_HEADER]
-        if type(version) is not int or version != VERSION:
-            return [self._reject("version")]
-        if type(mtype) is not int or mtype not in _LENGTHS:
-            return [self._reject("type")]
-        if len(d) != _LENGTHS[mtype]:
-            return [self._reject("length")]
-        if (type(session) is not int or not 0 < session <= _U63 or type(echo) is not int or not 0 <= echo <= _U63
-                or type(seq) is not int or not 0 <= seq <= _U63
-                or type(answers) is not int or not 0 <= answers <= _U63 or (seq == 0 and mtype in (STATE, ERRORS))):
-            return [self._reject("header_field")]
-        if type(t_send) is not float or not math.isfinite(t_send):
-            return [self._reject("header_field")]
-        if mtype in (STATE, ERRORS) and mtype != self.expect:
+        elif check != crc(body):
+            return [self._reject("integrity")]
+        d = decode(body, self.bounds)  # the format, then plausibility (wire, plausibility)
+        if type(d) is str:
+            return [self._reject(d)]
+        mtype, session, echo, seq, t_send, answers = d[:6]
+        if mtype != HELLO and mtype != BYE and mtype != self.expect:
             return [self._reject("wrong_direction")]
-        payload = d[_HEADER:]
-        if mtype == STATE and not _finite_floats(payload):
-            return [self._reject("payload")]
-        if mtype == ERRORS and (not _finite_floats(payload[:9]) or type(payload[9]) is not int):
-            return [self._reject("payload")]
+        payload = d[6:]
         events: list[Event] = []
         bound = echo == self.session  # the sender has heard this very session of ours
         if mtype == BYE:
@@ -271,7 +242,7 @@ class Endpoint:
             # a HELLO names a (possibly new) peer session and binds it; it never raises the
             # link: only bound data does
             if session != self.peer_session and (bound or echo == 0 or self.peer_session is None):
-                events.append(self._new_peer_session(session))
+                events.append(self._new_peer_session(session, now))
             self.counters.rx_accepted += 1
             events.append(PeerHello(session, bound))
             if not bound and now >= self._next_hello_reply:
@@ -282,36 +253,43 @@ class Endpoint:
         if not bound:
             return [self._reject("unbound")]
         if session != self.peer_session:
-            events.append(self._new_peer_session(session))  # it knows our session: our peer, restarted
-        verdict = self._window_check(seq)
+            # it knows our session: our peer, restarted; its seq is the new window's base
+            events.append(self._new_peer_session(session, now))
+        elif seq > self.peer_seq + SEQ_SLACK + MAX_RATE_HZ * max(0.0, now - self._t_seq):
+            # further ahead than the peer can have counted since we last heard it: corrupt or
+            # forged; refused without touching the window, which it would poison
+            events.append(self._reject("seq_jump"))
+            return events
+        verdict = self._window_check(seq, now)
         if verdict is not None:
             events.append(Rejected(verdict))
             return events
         if self.max_age is not None and now - t_send > self.max_age:
-            self.counters.rx_stale += 1
-            events.append(Rejected("too_old"))
+            events.append(self._reject("too_old"))
             return events
         self.last_rx = now
         self.counters.rx_accepted += 1
-        before, after = self._transition("valid")
-        if before is not Link.UP:
+        if self.link is not Link.UP:  # (UP stays UP on valid: the table's self-transition)
+            self._transition("valid")
             events.append(LinkUp(session))
         p = payload
         if mtype == STATE:
-            events.append(StateReceived(MasterState(seq, t_send, (p[0], p[1], p[2]), (p[3], p[4], p[5]),
-                                                    (p[6], p[7], p[8])), now - t_send))
+            events.append(_new(StateReceived, (_new(MasterState, (seq, t_send, (p[0], p[1], p[2]), (p[3], p[4], p[5]),
+                                                                  (p[6], p[7], p[8]))), now - t_send)))
         else:
-            events.append(ErrorsReceived(SlaveErrors(seq, t_send, answers, (p[0], p[1], p[2]), (p[3], p[4], p[5]),
-                                                     (p[6], p[7], p[8]), p[9]), now - t_send))
+            events.append(_new(ErrorsReceived, (_new(SlaveErrors, (seq, t_send, answers, (p[0], p[1], p[2]),
+                                                                   (p[3], p[4], p[5]), (p[6], p[7], p[8]), p[9])),
+                                                now - t_send)))
         return events
 
-    def _new_peer_session(self, session: int) -> PeerSession:
+    def _new_peer_session(self, session: int, now: float) -> PeerSession:
         restarted = self.peer_session is not None
         if restarted:
             self.counters.peer_restarts += 1
         self.peer_session = session
         self.peer_seq = 0
         self._window = 0
+        self._t_seq = now
         return PeerSession(session, restarted)
 
     @property
@@ -331,13 +309,19 @@ class Endpoint:
             return None  # the link carries data: look again in a hello interval
         return self.encode_hello(now)
 
-    def _window_check(self, seq: int) -> str | None:
+    def _window_check(self, seq: int, now: float) -> str | None:
         """Sliding anti-replay window: newest accepted; inside the window once; older refused."""
         top = self.peer_seq
+        if seq == top + 1:  # the usual case
+            self._window = ((self._window << 1) | 1) & WINDOW_MASK
+            self.peer_seq = seq
+            self._t_seq = now
+            return None
         if seq > top:
             shift = seq - top
             self._window = ((self._window << shift) | 1) & ((1 << WINDOW) - 1) if shift < WINDOW else 1
             self.peer_seq = seq
+            self._t_seq = now
             return None
         off = top - seq
         if off >= WINDOW:
@@ -361,7 +345,7 @@ class Endpoint:
 
     def _seal(self, body: bytes) -> bytes:
         if self.key is None:
-            return body
+            return body + crc(body)
         return body + hmac.new(self.key, body, hashlib.sha256).digest()[:MAC_LEN]
 
     @property

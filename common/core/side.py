@@ -26,7 +26,12 @@ from math import isfinite
 from typing import Callable
 
 from .cores import MasterCore, SlaveCore, command
-from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, StateReceived
+from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, Rejected, StateReceived
+
+# refusals that say the peer (or the network) sent something wrong: a WARNING, rate-limited.
+# The others (stale, duplicate, too_old, unbound) are what delay, reordering and restarts do.
+BENIGN_REASONS = frozenset(("stale", "duplicate", "too_old", "unbound"))
+LOG_EVERY_S = 5.0
 
 ZERO = (0.0, 0.0, 0.0)
 NAN = float("nan")
@@ -50,6 +55,7 @@ class Side:
         self._last: tuple = ((NAN, NAN, NAN), None, 0.0, False)  # (q, message, now, readable) of the last tick
         self.link_ups = 0
         self.link_downs = 0
+        """Watchdog trips: the peer silent past the timeout (a BYE closes the link, no trip)."""
         self.faults = 0
         self.fault_log: list[str] = []
         """The first faults, one line each, for summaries."""
@@ -57,6 +63,7 @@ class Side:
         """Called with each accepted message's one-way delay (the daemon's telemetry)."""
         self._first_tick = True
         self._logged_transitions = 0
+        self._reject_log: dict[str, list] = {}  # reason -> [next log time, count since the last line]
 
     # -- datagrams in ------------------------------------------------------------------
     def receive_datagram(self, data: bytes, now: float) -> None:
@@ -75,6 +82,20 @@ class Side:
             elif t is PeerBye:
                 self.log.info("peer said bye: link closed, device to its safe state")
                 self.core.link_lost(now)
+            elif t is Rejected and ev.reason not in BENIGN_REASONS:
+                self._rejected(ev.reason, now)
+
+    def _rejected(self, reason: str, now: float) -> None:
+        """No silent fault: a refused datagram is logged at once, then at most every 5 s per reason."""
+        entry = self._reject_log.get(reason)
+        if entry is None:
+            entry = self._reject_log[reason] = [-float("inf"), 0]
+        entry[1] += 1
+        if now >= entry[0]:
+            self.log.warning("refused %d datagram(s) from the peer: %s (counted in the summary's "
+                             "rejected_by_reason; nothing of them reached the %s)", entry[1], reason, self.role)
+            entry[0] = now + LOG_EVERY_S
+            entry[1] = 0
 
     def _take(self, msg, now: float) -> None:
         raise NotImplementedError
@@ -85,6 +106,7 @@ class Side:
         core = self.core
         for ev in ep.poll(now):
             if type(ev) is LinkDown:
+                self.link_downs += 1
                 self.log.warning("link down: %s; device to its safe state", ev.reason)
                 core.link_lost(now)
         link_ok = ep.link_ok(now)
@@ -107,8 +129,10 @@ class Side:
             if not link_ok and core.latest is not None:
                 core.link_lost(now)
             tau, msg = core.step(now, q)
-            if not command(dev, tau, now):
+            if not isfinite(tau[0] + tau[1] + tau[2]):
                 self._fault(tau, now)
+                tau = self._safe_torque(now)
+            command(dev, tau, now)  # the safe torque too non-finite: zero, device disabled
             if len(core.transitions) > self._logged_transitions:
                 self._log_transitions()
             self._last = (q, msg, now, True)
@@ -123,17 +147,21 @@ class Side:
         if link_ok:
             self.link_ups += 1
             self.log.info("link up")
-        else:
-            self.link_downs += 1
         self.link_ok = link_ok
 
     def _fault(self, tau, now: float) -> None:
+        """No silent fault: logged at once (ERROR), counted, in the trace and the summary."""
         self.faults += 1
+        what = self.SAFE_STATE
         if len(self.fault_log) < 100:
-            self.fault_log.append(f"t={now:.4f}: {self.role} non-finite torque; zero torque, device disabled")
+            self.fault_log.append(f"t={now:.4f}: {self.role} non-finite torque; {what}")
         if self.faults == 1 or self.faults % 1000 == 0:
-            self.log.error("non-finite torque %s: zero torque, device disabled (faults so far: %d)",
-                           tau, self.faults)
+            self.log.error("non-finite torque %s: %s (faults so far: %d)", tau, what, self.faults)
+
+    SAFE_STATE = ""
+
+    def _safe_torque(self, now: float):
+        raise NotImplementedError
 
     def row(self) -> tuple:
         """The trace row of the last tick (``COLUMNS``)."""
@@ -171,7 +199,7 @@ class Side:
 
     def summary(self) -> dict:
         dev = self.device
-        return {"core_stale": self.core.stale, "faults": self.faults, "device": dev.name,
+        return {"core_stale": self.core.stale, "faults": self.faults, "fault_log": self.fault_log, "device": dev.name,
                 "physics_step": dev.kernel, "link_ups": self.link_ups, "link_downs": self.link_downs}
 
 
@@ -186,8 +214,8 @@ class MasterSide(Side):
 
     role = "master"
     COLUMNS = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
-               "script_t", "seq", "answers", "mode")
-    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d")
+               "script_t", "seq", "answers", "mode", "faults")
+    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d")
 
     def __init__(self, core: MasterCore, endpoint: Endpoint, device, log: logging.Logger | None = None,
                  script_start: str = "link_up") -> None:
@@ -198,6 +226,11 @@ class MasterSide(Side):
         self.script_started: float | None = None
         # the simulated operator holds its start pose until its script starts
         device.start_scenario(NOT_STARTED)
+
+    SAFE_STATE = "zero torque (the operator holds the master)"
+
+    def _safe_torque(self, now: float):
+        return ZERO
 
     def _take(self, msg, now: float) -> None:
         self.core.on_errors(msg, now)
@@ -223,10 +256,11 @@ class MasterSide(Side):
         latest = core.latest
         script_t = now - self.script_started if self.script_started is not None else -1.0
         return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
-                state.seq, latest.answers if latest is not None else 0, int(core.mode))
+                state.seq, latest.answers if latest is not None else 0, int(core.mode), self.faults)
 
     def _row_unreadable(self, q) -> tuple:
-        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode))
+        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode),
+                self.faults)
 
     def summary(self) -> dict:
         return {**super().summary(), "core_unmatched": self.core.unmatched, "script_started": self.script_started}
@@ -242,8 +276,14 @@ class SlaveSide(Side):
 
     role = "slave"
     COLUMNS = ("q_s1", "q_s2", "q_s3", "tau_s1", "tau_s2", "tau_s3", "contact", "e_s1", "e_s2", "e_s3",
-               "contact_mask", "mode", "answers", "q_ref1", "q_ref2", "q_ref3", "ref_age_ms")
-    FORMATS = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f",)
+               "contact_mask", "mode", "answers", "q_ref1", "q_ref2", "q_ref3", "ref_age_ms", "faults")
+    FORMATS = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f", "%d")
+
+    SAFE_STATE = "the slave holds (gravity compensation with damping), never zero torque while a joint can fall"
+
+    def _safe_torque(self, now: float):
+        self.core.trip("non-finite torque", now)
+        return self.core.hold_torque_now()
 
     def _take(self, msg, now: float) -> None:
         self.core.on_state(msg, now)
@@ -268,7 +308,8 @@ class SlaveSide(Side):
         mask = dev.contact_mask
         return (q[0], q[1], q[2], applied[0], applied[1], applied[2], int(mask != 0),
                 e[0], e[1], e[2], mask, int(core.mode),
-                errors.answers if errors is not None else 0, r1, r2, r3, age)
+                errors.answers if errors is not None else 0, r1, r2, r3, age, self.faults)
 
     def _row_unreadable(self, q) -> tuple:
-        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0, int(self.core.mode), 0, NAN, NAN, NAN, NAN)
+        return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0, int(self.core.mode), 0, NAN, NAN, NAN, NAN,
+                self.faults)

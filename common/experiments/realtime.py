@@ -1,4 +1,5 @@
-"""``teleop-experiment --mode realtime``: both daemons as processes on loopback, traces merged.
+"""``teleop-experiment --mode realtime``: both daemons as processes on loopback, traces merged;
+``report``: the merge alone, for daemons run elsewhere (``teleop-report``, the compose run).
 
 The merged ``DIR/trace.csv`` has the columns of virtual mode, ``t`` counted from the
 moment the master's simulated operator started its script (the link came up);
@@ -71,18 +72,25 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
                 tail = (out / f"{role}.log").read_text().strip().splitlines()[-1:] or [""]
                 print(f"teleop-experiment: the {role} daemon exited with {code}: {tail[0]}", file=sys.stderr)
         return 1
+    report(out, scenario, mcfg, delay, figures=not args.no_figures)
+    print(f"wrote {out / 'trace.csv'} and {out / 'summary.json'}", file=sys.stderr)
+    return 0
+
+
+def report(out: Path, scenario, mcfg, delay_ms: float, figures: bool = True) -> dict:
+    """The merged run of two daemons' files in ``out`` (master.csv, slave.csv, master.json,
+    slave.json): trace.csv, summary.json and the figures, as ``make demo`` leaves them."""
     trace = merge_traces(out / "master.csv", out / "slave.csv")
     trace = trace[trace[:, 0] <= scenario.duration_s]
     write_trace(out / "trace.csv", trace)
     summary = summarize(trace[:, 0], trace[:, 7:10], trace[:, 16:19], trace[:, 19], mcfg.thresholds.eps,
-                        back_delay_s=delay / 1000.0, startup_s=scenario.startup_s)
-    daemons = {r: json.loads((out / f"{r}.json").read_text()) for r in procs}
-    summary.update({"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay,
+                        back_delay_s=delay_ms / 1000.0, startup_s=scenario.startup_s)
+    daemons = {r: json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave")}
+    summary.update({"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay_ms,
                     "rate_hz": mcfg.rate_hz, "ticks": int(len(trace)), "duration_s": scenario.duration_s,
                     "daemons": daemons, "startup_s": scenario.startup_s})
     write_summary(out / "summary.json", summary)
-    if not args.no_figures:
+    if figures:
         from .plot import plot_dir
         plot_dir(out)
-    print(f"wrote {out / 'trace.csv'} and {out / 'summary.json'}", file=sys.stderr)
-    return 0
+    return summary

@@ -1,7 +1,9 @@
 """The switch between the compiled kernels and their Python references.
 
-``common.model._control`` (computed torque, tracking filter) and ``common.model._plant``
-(the simulator's physics step and hand) are optional C extensions built at install
+``common.model._control`` (computed torque, tracking filter), ``common.model._plant``
+(the simulator's physics step and hand) and ``common.model._wire`` (the datagram
+decoder of ``common.core.wire``, which lives here only because this is where the
+compiled kernels are switched) are optional C extensions built at install
 where a compiler is available; their arithmetic is that of the Python code, which stays
 the reference (tests hold them equal bit for bit).  ``TELEOP_PURE_PYTHON=1`` in the
 environment disables both, at import time.  Everything that can use a kernel asks here.
@@ -29,9 +31,12 @@ control: ModuleType | None = _load("_control")
 """computed_torque_pd, tracking_step; None when not built or disabled."""
 plant: ModuleType | None = _load("_plant")
 """integrate, hand_torque, LAYOUT; None when not built or disabled."""
+wire: ModuleType | None = _load("_wire")
+"""decode (the datagram decoder of common.core.wire); None when not built or disabled."""
 
 
 def status() -> dict[str, str]:
     """Which arithmetic runs, for summaries and logs."""
     return {"control": "compiled" if control is not None else "python",
-            "plant": "compiled" if plant is not None else "python"}
+            "plant": "compiled" if plant is not None else "python",
+            "wire": "compiled" if wire is not None else "python"}

@@ -16,7 +16,6 @@ import logging
 import os
 import signal
 import socket
-import sys
 import time
 
 from ..hal.device import DeviceError
@@ -28,18 +27,8 @@ from .recorder import TraceRecorder
 from .telemetry import Telemetry, daemon_summary, status_record, write_json_atomic
 
 
-class _DatagramAdapter(asyncio.DatagramProtocol):
-    def __init__(self, daemon: "Daemon") -> None:
-        self.daemon = daemon
-        self.quick_reject = daemon.side.endpoint.quick_reject
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        if self.quick_reject(data):  # junk: counted, nothing else done
-            return
-        self.daemon.on_datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable while the peer is not up
-        self.daemon.socket_errors += 1
+# datagrams read per wake-up at most: a flood cannot hold the loop, the rest waits in the queue
+READ_BATCH = 256
 
 
 class Daemon:
@@ -61,7 +50,7 @@ class Daemon:
                                               ("%.6f",) + side.FORMATS + ("%d",))
             except OSError as exc:
                 raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock: socket.socket | None = None
         self.peer_addr = None
         self._family = socket.AF_INET6 if ":" in net.listen[0] else socket.AF_INET
         self._next_resolve = self._next_resolve_log = 0.0
@@ -78,6 +67,8 @@ class Daemon:
         self.kernel_drops: int | None = None
         self.rcvbuf: int | None = None
         self.exception: str | None = None
+        self.exit_code = 0
+        self._next_wait_warning = 0.0
 
     # -- network ---------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
@@ -107,13 +98,29 @@ class Daemon:
         due = self.delay_line.receive(now, self.period)
         if self.peer_addr is None and now >= self._next_resolve:
             self._resolve_peer(now)
-        if self.peer_addr is None or self.transport is None:
+        if self.peer_addr is None or self.sock is None:
             return  # nowhere to send yet: due datagrams are dropped
+        sendto = self.sock.sendto
         for d in due:
             try:
-                self.transport.sendto(d, self.peer_addr)
-            except OSError:
+                sendto(d, self.peer_addr)
+            except OSError:  # a full send buffer, or the peer's ICMP port unreachable
                 self.send_errors += 1
+
+    def on_readable(self) -> None:
+        """Read what the socket holds (at most READ_BATCH), each datagram into the side."""
+        sock = self.sock
+        quick_reject = self.side.endpoint.quick_reject
+        for _ in range(READ_BATCH):
+            try:
+                data = sock.recv(4096)
+            except BlockingIOError:
+                return
+            except OSError:  # ICMP port unreachable while the peer is not up
+                self.socket_errors += 1
+                continue
+            if not quick_reject(data):  # junk: counted, nothing else done
+                self.on_datagram(data, None)
 
     # -- the tick ----------------------------------------------------------------
     def on_timer(self) -> None:
@@ -124,6 +131,9 @@ class Daemon:
         if n == 0:
             return
         self.telemetry.missed += n - 1
+        # what arrived while this loop was not running (a stall, a busy neighbour) is read
+        # before the watchdog looks: the silence it judges is the peer's, not ours
+        self.on_readable()
         t_enter = time.perf_counter()  # tick_busy_us: the loop body, from here
         self.tick(now)
         busy = time.perf_counter() - t_enter
@@ -161,6 +171,17 @@ class Daemon:
         self.telemetry.status_line(self.log, self.side.endpoint.counters, self.delay_line.dropped,
                                    self.delay_line.sent, self._link_word())
         self._next_status = now + 1.0
+        ep = self.side.endpoint
+        quiet_since = ep.last_rx if ep.last_rx is not None else self.t_start
+        if not self.side.link_ok and now - quiet_since >= 3.0 and now >= self._next_wait_warning:
+            # a peer that never answers (or went away) is said at WARNING, at a slow rate
+            heard = "nothing valid" if ep.counters.rx_accepted == 0 else "no data"
+            self.log.warning("waiting for the %s at %s:%d: %s from it for %.0f s (%d datagrams refused: %s); is it "
+                             "running, with --peer pointing here (%s:%d), the same key and protocol version?",
+                             "slave" if self.name == "master" else "master", *self.net.peer, heard,
+                             now - quiet_since, ep.counters.rx_rejected, dict(ep.counters.rejected_by_reason) or "none",
+                             *self.net.listen)
+            self._next_wait_warning = now + 30.0
         if self.run_options.status_file:
             self._write_status("running")
 
@@ -180,41 +201,28 @@ class Daemon:
             self.stop_event.set()
 
     def _bind(self) -> socket.socket:
-        host, port = self.net.listen
-        sock = socket.socket(self._family, socket.SOCK_DGRAM)
         try:
-            sock.bind((host, port))
+            sock, self.rcvbuf, self._sock_inode = ostune.bind_udp(self.net.listen, self._family)
         except OSError as exc:
-            sock.close()
+            host, port = self.net.listen
             hint = " (the port is in use: is another daemon running?)" if exc.errno == errno.EADDRINUSE else ""
             raise StartError(f"cannot bind UDP {host}:{port}: {exc.strerror or exc}{hint}") from None
-        # a deep receive queue: a burst (or a flood) waits for the loop instead of being
-        # dropped by the kernel uncounted; SO_RCVBUFFORCE passes rmem_max where allowed (root)
-        force = getattr(socket, "SO_RCVBUFFORCE", 33 if sys.platform.startswith("linux") else None)
-        for opt in (force, socket.SO_RCVBUF):
-            if opt is None:
-                continue
-            try:
-                sock.setsockopt(socket.SOL_SOCKET, opt, 64 << 20)
-                break
-            except OSError:
-                continue
-        self.rcvbuf = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-        self._sock_inode = os.fstat(sock.fileno()).st_ino
-        sock.setblocking(False)
         return sock
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         self.stop_event = asyncio.Event()
         sock = self._bind()
-        self.transport, _ = await loop.create_datagram_endpoint(lambda: _DatagramAdapter(self), sock=sock)
+        self.sock = sock
+        loop.add_reader(sock.fileno(), self.on_readable)
         dev = self.side.device
         try:
             dev.configure()
             dev.activate()
         except DeviceError as exc:
-            self.transport.close()
+            loop.remove_reader(sock.fileno())
+            sock.close()
+            self.sock = None
             try:
                 dev.shutdown()  # unwind whatever configure got to
             except DeviceError:
@@ -254,10 +262,11 @@ class Daemon:
             if self.timer is not None:
                 loop.remove_reader(self.timer.fd)
                 self.timer.close()
+            loop.remove_reader(sock.fileno())
             if ticker is not None:
                 ticker.cancel()
             self._shutdown()
-        return 0
+        return self.exit_code
 
     async def _sleep_loop(self) -> None:
         nxt = time.monotonic()
@@ -270,6 +279,7 @@ class Daemon:
                 behind = int(-delay / self.period)
                 self.telemetry.missed += behind
                 nxt += behind * self.period
+            self.on_readable()
             t0 = time.perf_counter()
             self.tick(time.monotonic())
             self.telemetry.busy_hist.add(time.perf_counter() - t0)
@@ -284,20 +294,24 @@ class Daemon:
             except DeviceError as exc:
                 self.log.error("device: %s", exc)
         self.kernel_drops = ostune.kernel_drops(self._sock_inode)
-        if self.transport is not None:
+        if self.sock is not None:
             if self.peer_addr is not None:
                 try:
-                    self.transport.sendto(self.side.endpoint.encode_bye(now), self.peer_addr)
+                    self.sock.sendto(self.side.endpoint.encode_bye(now), self.peer_addr)
                 except OSError:
                     pass
-            self.transport.close()
+            self.sock.close()
         if self.recorder is not None:
             self.recorder.close()
         if self._qos_fd is not None:
             os.close(self._qos_fd)
             self._qos_fd = None
         if self.run_options.summary_json:
-            write_json_atomic(self.run_options.summary_json, self.summary(now))
+            try:
+                write_json_atomic(self.run_options.summary_json, self.summary(now))
+            except OSError as exc:
+                self.log.error("cannot write the summary %s: %s", self.run_options.summary_json, exc)
+                self.exit_code = 1
         if self.run_options.status_file:
             self._write_status("stopped")
         self.log.info("%s stopped: %s after %d ticks", self.name, self.exit_reason, self.telemetry.ticks)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import sys
 
 
@@ -55,6 +56,32 @@ def pin_cpu(cpu: int, log: logging.Logger) -> None:
     """Pin this process to one CPU; the settings checked that it is available."""
     os.sched_setaffinity(0, {cpu})
     log.info("pinned to CPU %d", cpu)
+
+
+def bind_udp(listen: tuple[str, int], family: int) -> tuple[socket.socket, int, int]:
+    """A bound, non-blocking UDP socket with a deep receive queue: (socket, SO_RCVBUF, inode).
+
+    A burst (or a flood) waits for the loop instead of being dropped by the kernel
+    uncounted; SO_RCVBUFFORCE passes rmem_max where allowed (root), else SO_RCVBUF is capped
+    by net.core.rmem_max.  Raises OSError when the address cannot be bound.
+    """
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.bind(listen)
+    except OSError:
+        sock.close()
+        raise
+    force = getattr(socket, "SO_RCVBUFFORCE", 33 if sys.platform.startswith("linux") else None)
+    for opt in (force, socket.SO_RCVBUF):
+        if opt is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, opt, 64 << 20)
+            break
+        except OSError:
+            continue
+    sock.setblocking(False)
+    return sock, sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF), os.fstat(sock.fileno()).st_ino
 
 
 def kernel_drops(inode: int | None) -> int | None:

@@ -64,6 +64,9 @@ class TraceRecorder:
         self._next_flush: float | None = None
         self.rows = 0
         self.dropped = 0
+        self.lost_on_disk = 0
+        """Rows the writer could not write (a full disk, an I/O error): counted, never silent."""
+        self.write_error: str | None = None
         self._sent = 0
         self._lost = False
         self._writer: subprocess.Popen | None = None
@@ -75,7 +78,7 @@ class TraceRecorder:
         try:
             self._writer = subprocess.Popen(
                 [sys.executable, "-m", "common.runtime.recorder", str(self._f.fileno()), self._fmt],
-                stdin=subprocess.PIPE, pass_fds=(self._f.fileno(),), start_new_session=True,
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self._f.fileno(),), start_new_session=True,
                 cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         except OSError as exc:
             log.warning("trace writer process not started (%s); formatting rows in the loop", exc)
@@ -162,22 +165,44 @@ class TraceRecorder:
                 pass
             self._close_pipe()
             try:
+                report = self._writer.stdout.read().decode(errors="replace")
                 self._writer.wait(timeout=10.0)
             except subprocess.TimeoutExpired:
                 log.error("trace writer did not finish; %s may be incomplete", self.path)
                 self._writer.kill()
+                report = ""
+            self._take_report(report)
             self._f.close()
             return
         if self._writer is not None:  # the writer died earlier: nothing more to write
+            self._take_report(self._writer.stdout.read().decode(errors="replace"))
             self._writer.wait()
             self._f.close()
             return
-        self.flush()
         try:
+            self.flush()
             os.fsync(self._f.fileno())
-        except OSError:
-            pass
-        self._f.close()
+        except OSError as exc:
+            self.write_error = exc.strerror
+        try:
+            self._f.close()
+        except OSError as exc:
+            self.write_error = exc.strerror
+
+    def _take_report(self, text: str) -> None:
+        """The writer's last line: ``lost N error TEXT`` (rows it could not write)."""
+        for line in text.splitlines():
+            parts = line.split(" ", 3)
+            if len(parts) >= 2 and parts[0] == "lost":
+                self.lost_on_disk = int(parts[1])
+                if len(parts) == 4 and parts[3] != "-":
+                    self.write_error = parts[3]
+        if self.lost_on_disk:
+            log.error("%d trace rows of %s were not written (%s)", self.lost_on_disk, self.path, self.write_error)
+
+    def summary(self) -> dict:
+        return {"path": self.path, "rows": self.rows, "dropped_in_loop": self.dropped,
+                "lost_on_disk": self.lost_on_disk, "write_error": self.write_error}
 
 
 def _writer_main(fd: int, fmt: str) -> int:
@@ -191,6 +216,8 @@ def _writer_main(fd: int, fmt: str) -> int:
     src = sys.stdin.buffer.raw
     out = os.fdopen(fd, "w", buffering=1 << 16)
     pending = bytearray()
+    lost = 0
+    error: str | None = None
     while True:
         chunk = src.read(1 << 20)
         if not chunk:
@@ -198,15 +225,31 @@ def _writer_main(fd: int, fmt: str) -> int:
         pending += chunk
         whole = len(pending) // size * size
         if whole:
-            out.write(format_rows(fmt, row, bytes(pending[:whole])))
+            if error is None:
+                try:
+                    out.write(format_rows(fmt, row, bytes(pending[:whole])))
+                    out.flush()
+                except OSError as exc:  # a full disk: say it once, count what is lost, keep draining
+                    error = exc.strerror or str(exc)
+                    lost += whole // size
+                    sys.stderr.write(f"trace writer: cannot write the trace ({error}); rows from here on "
+                                     "are counted as lost\n")
+                    sys.stderr.flush()
+            else:
+                lost += whole // size
             del pending[:whole]
-            out.flush()
-    out.flush()
     try:
+        out.flush()
         os.fsync(out.fileno())
-    except OSError:
-        pass
-    out.close()
+    except OSError as exc:
+        error = error or exc.strerror
+    try:
+        out.close()
+    except OSError as exc:
+        error = error or exc.strerror
+    # the rows the failed flush held are among those lost; a row's worth is the unit here
+    sys.stdout.write(f"lost {lost} error {error or '-'}\n")
+    sys.stdout.flush()
     return 0
 
 

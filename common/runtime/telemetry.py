@@ -19,7 +19,11 @@ from .histogram import Histogram
 
 
 def write_json_atomic(path: str | Path, data: dict) -> None:
+    """Write ``data`` as JSON through a temporary file and a rename; never over a path that
+    is not a regular file (as root, replacing /dev/null would replace the system's)."""
     path = Path(path)
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise OSError(f"{path} is not a regular file; not replaced")
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)  # readers never see half a file
@@ -112,4 +116,5 @@ def daemon_summary(d, now: float) -> dict:
         "cpu_latency_qos": d.qos_held, "rt_priority": d.rt_held,
         "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
         "pid": os.getpid(), "exception": d.exception, **d.side.summary(),
+        "trace": d.recorder.summary() if d.recorder is not None else None,
     }

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import stat
+import tempfile
 from dataclasses import dataclass
 
 from .network import NetSettings, is_loopback, read_net
@@ -96,6 +99,32 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
     if net.key_file is None and not net.insecure and not is_loopback(net.listen[0]):
         raise StartError(f"refusing to listen on {net.listen[0]} without a key: give --key-file "
                          "(or network.key_file), or --insecure to accept unauthenticated datagrams")
+    for flag, path in (("--record", args.record), ("--summary-json", args.summary_json),
+                       ("--status-file", args.status_file)):
+        if path is not None:
+            check_output_path(path, flag)
     run = RunOptions(duration=args.duration, record=args.record, summary_json=args.summary_json,
                      status_file=args.status_file)
     return cfg, net, scenario, run
+
+
+def check_output_path(path: str, flag: str) -> None:
+    """An output file must be creatable or a regular file we may write, in a writable
+    directory: checked at start, so that a run never ends in an error it could have had at
+    its beginning, and a device node (``/dev/null``) or a directory is never replaced."""
+    if os.path.lexists(path):
+        st = os.lstat(path)
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+            raise ConfigError("command line", flag, f"{path} is {kind}; give a file path (it is never replaced)")
+        if not os.access(path, os.W_OK):
+            raise ConfigError("command line", flag, f"{path} is not writable")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise ConfigError("command line", flag, f"{parent} does not exist (create it first)")
+    try:  # the real test (root passes os.access on a directory it cannot write: a read-only mount)
+        fd, probe = tempfile.mkstemp(prefix=".teleop-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError("command line", flag, f"cannot write into {parent}: {exc.strerror}") from None

@@ -8,6 +8,7 @@ typo never silently falls back to a default.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -25,6 +26,21 @@ class ConfigError(Exception):
         super().__init__(f"{self.path}: {field}: {message}" if field else f"{self.path}: {message}")
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 reads ``1e-3`` as a string (it wants ``1.0e-3``); the 1.2 float form is
+    what people type, so it is read as a number here."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                |\.[0-9_]+(?:[eE][-+][0-9]+)?
+                |[-+]?\.(?:inf|Inf|INF)
+                |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     try:
@@ -34,7 +50,7 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(p, "", f"cannot read: {exc}") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -116,13 +132,13 @@ class Section:
         return int(v) if integer else float(v)
 
     def vector(self, key: str, n: int = 3, default: Any = _REQUIRED, *, positive: bool = False,
-               nonneg: bool = False) -> tuple[float, ...]:
+               nonneg: bool = False, maximum: float | None = None) -> tuple[float, ...]:
         v = self._get(key, default)
         if not isinstance(v, (list, tuple)) or len(v) != n:
             raise self.error(key, f"must be a list of {n} numbers, got {v!r}")
         out = []
         for i, x in enumerate(v):
-            out.append(self._check_number(f"{key}[{i}]", x, positive, nonneg, None, None, False))
+            out.append(self._check_number(f"{key}[{i}]", x, positive, nonneg, None, maximum, False))
         return tuple(out)
 
     def string(self, key: str, default: Any = _REQUIRED, choices: Sequence[str] | None = None) -> str:

@@ -69,6 +69,25 @@ def _read_model(sec: Section) -> ModelSettings:
     return m
 
 
+MAX_TORQUE = 1.0  # N*m per joint: over twice what a Phantom Omni's motors give (about 0.45)
+
+
+def _check_gains(path, model: PhantomOmni, kp, kd, torque_limit) -> None:
+    """Physical bounds on the PD gains of eqs 16/24/25: the torque M_ii (Kp e + Kd e') asked
+    for by a 1 degree error (Kp) or a 1 rad/s velocity error (Kd) must stay within the
+    joint's torque limit, else the law saturates the motors on noise and stalls at the stops."""
+    k = model.params.k
+    m_max = (abs(k[0]) + abs(k[1]) + abs(k[2]) + abs(k[3]), k[5], k[6])  # the diagonal of M, at most
+    for i in range(3):
+        for key, gain, error, what in (("kp", kp, 0.017453292519943295, "a 1 degree error"),
+                                       ("kd", kd, 1.0, "a 1 rad/s velocity error")):
+            tau = m_max[i] * gain[i] * error
+            if tau > torque_limit[i]:
+                raise ConfigError(path, f"control.{key}[{i}]", f"{gain[i]:g} asks {tau:.3g} N*m for {what} on joint "
+                                  f"{i + 1}, over its torque limit {torque_limit[i]:g} N*m: at most "
+                                  f"{torque_limit[i] / (m_max[i] * error):.4g}")
+
+
 def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, ...] = ("network",),
                      rate_hz: float | None = None) -> SideConfig:
     """Read a master or slave config.  ``extra_sections`` are handed back raw (daemon settings).
@@ -81,11 +100,11 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     kp = ctl.vector("kp", default=[400.0, 400.0, 400.0], positive=True)
     kd = ctl.vector("kd", default=[40.0, 40.0, 40.0], positive=True)
     if role == "master":
-        thr = ctl.vector("threshold_deg", default=[3.0, 7.0, 7.0], nonneg=True)
+        thr = ctl.vector("threshold_deg", default=[3.0, 7.0, 7.0], nonneg=True, maximum=45.0)
         thresholds = Thresholds.degrees(*thr)
     else:
         thresholds = Thresholds.degrees(3, 7, 7)
-    hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True)
+    hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True, maximum=0.5)
     ctl.done()
     est = top.section("estimator")
     bw = est.number("bandwidth_hz", 20.0, positive=True)
@@ -98,18 +117,22 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     sim = dev.section("simulated")
     sim_s = SimDeviceSettings(
         substeps=int(sim.number("substeps", 2, positive=True, integer=True, maximum=64)),
-        encoder_quantum=sim.number("encoder_quantum", DEFAULT_ENCODER_QUANTUM, nonneg=True),
-        torque_limit=sim.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True),
+        encoder_quantum=sim.number("encoder_quantum", DEFAULT_ENCODER_QUANTUM, nonneg=True, maximum=0.01),
+        torque_limit=sim.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
+                                maximum=MAX_TORQUE),
     )
     sim.done()
     oh = dev.section("openhaptics")
     oh_s = OpenHapticsSettings(
         library=oh.string("library", None),
         device_name=oh.string("device_name", "Default Device"),
-        torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True),
+        torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
+                               maximum=MAX_TORQUE),
     )
     oh.done()
     dev.done()
+    limit = (oh_s if backend == "openhaptics" else sim_s).torque_limit
+    _check_gains(path, model.build(), kp, kd, limit)
     extra = {name: top.section(name) for name in extra_sections}  # handed back raw, checked by their reader
     top.done()
     return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,

@@ -1,0 +1,127 @@
+"""The datagram format, version 2 (docs/protocol.md): the body, its integrity trailer, and
+the strict decoder.
+
+A datagram is a msgpack array (the body) followed by a trailer: HMAC-SHA256(key, body)
+truncated to 16 bytes when a key is set, else CRC-32 (IEEE 802.3, the polynomial of
+zlib.crc32) of the body, 4 bytes big-endian.  So every datagram carries an integrity
+check, with or without a key.
+
+``decode(body, bounds)`` returns the fields as a tuple ``(type, session, peer_session, seq,
+t_send, answers, *payload)`` or, for a body it refuses, the name of the reason.  Integers
+must be msgpack integers and every float a msgpack float64 (``0xcb``): a float32 would
+carry a clock or an angle at a precision nobody asked for.  The Python code here is the
+reference; ``common.model._wire`` is the same decoder in C (tests hold the two equal over
+mutated datagrams), used where it was built.  It returns None for a body outside the plain
+grammar (anything but an array of integers and floats), which the reference then names.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+
+import msgpack
+
+from ..model import kernels
+
+VERSION = 2
+HELLO, STATE, ERRORS, BYE = 1, 2, 3, 4
+HEADER = 7                     # version, type, session, peer_session, seq, t_send, answers
+LENGTHS = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 9, ERRORS: HEADER + 10}
+MAX_DATAGRAM = 512             # bytes on the wire, trailer included
+MAC_LEN = 16
+CRC_LEN = 4
+U63 = (1 << 63) - 1
+# every valid body starts with a msgpack array header of 7 (fixarray) or 16-17 (array16)
+FIRST_BYTES = frozenset((0x90 | HEADER, 0xDC))
+
+_compiled = kernels.wire.decode if kernels.wire is not None else None
+
+
+def crc(body: bytes) -> bytes:
+    return zlib.crc32(body).to_bytes(4, "big")
+
+
+def version_of(data: bytes) -> int | None:
+    """The version field read from its byte, before any check (to name an old peer's datagrams)."""
+    i = 1 if data[0] == 0x90 | HEADER else 3
+    if len(data) > i and data[i] < 0x80:
+        return data[i]
+    return None
+
+
+# the size of each msgpack integer / float element by its first byte (the plain grammar)
+_INT_SIZES = {0xCC: 2, 0xCD: 3, 0xCE: 5, 0xCF: 9, 0xD0: 2, 0xD1: 3, 0xD2: 5, 0xD3: 9}
+
+
+def _float_widths(body: bytes, n: int) -> list[int] | None:
+    """For an array of n ints and floats: 0 for an int element, 4 or 8 for a float one."""
+    b0 = body[0]
+    pos = 1 if 0x90 <= b0 <= 0x9F else (3 if b0 == 0xDC else 5)
+    out = []
+    for _ in range(n):
+        m = body[pos]
+        if m < 0x80 or m >= 0xE0:
+            out.append(0)
+            pos += 1
+        elif m in _INT_SIZES:
+            out.append(0)
+            pos += _INT_SIZES[m]
+        elif m == 0xCA:
+            out.append(4)
+            pos += 5
+        elif m == 0xCB:
+            out.append(8)
+            pos += 9
+        else:
+            return None
+    return out
+
+
+def decode_reference(body: bytes, bounds=None) -> tuple | str:
+    try:
+        d = msgpack.unpackb(body, raw=True, use_list=True, strict_map_key=False, max_str_len=MAX_DATAGRAM,
+                            max_bin_len=MAX_DATAGRAM, max_array_len=MAX_DATAGRAM, max_map_len=MAX_DATAGRAM,
+                            max_ext_len=MAX_DATAGRAM)
+    except Exception:  # msgpack raises several types on junk: all mean the same here
+        return "not_msgpack"
+    if type(d) is not list or len(d) < HEADER:
+        return "shape"
+    version, mtype, session, echo, seq, t_send, answers = d[:HEADER]
+    if type(version) is not int or version != VERSION:
+        return "version"
+    if type(mtype) is not int or mtype not in LENGTHS:
+        return "type"
+    if len(d) != LENGTHS[mtype]:
+        return "length"
+    if (type(session) is not int or not 0 < session <= U63 or type(echo) is not int or not 0 <= echo <= U63
+            or type(seq) is not int or not 0 <= seq <= U63 or type(answers) is not int or not 0 <= answers <= U63
+            or (seq == 0 and mtype in (STATE, ERRORS)) or type(t_send) is not float or not math.isfinite(t_send)):
+        return "header_field"
+    payload = d[HEADER:]
+    n_float = 9 if mtype in (STATE, ERRORS) else 0
+    for v in payload[:n_float]:
+        if type(v) is not float or not math.isfinite(v):
+            return "payload"
+    if mtype == ERRORS and type(payload[9]) is not int:
+        return "payload"
+    widths = _float_widths(body, len(d))
+    if widths is None or widths[5] != 8:
+        return "header_field"
+    if any(w != 8 for w in widths[HEADER:HEADER + n_float]):
+        return "payload"
+    if bounds is not None and n_float:
+        why = bounds.state(payload) if mtype == STATE else bounds.errors(payload)
+        if why is not None:
+            return why
+    return (mtype, session, echo, seq, t_send, answers, *payload)
+
+
+def decode(body: bytes, bounds=None) -> tuple | str:
+    """The fields of a body, or the reason it is refused; with ``bounds``
+    (``plausibility.Bounds``) a STATE or ERRORS must also be believable."""
+    if _compiled is not None:
+        out = _compiled(body, bounds.packed if bounds is not None else None)
+        if out is not None:
+            return out
+    return decode_reference(body, bounds)

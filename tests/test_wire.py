@@ -1,0 +1,139 @@
+"""The datagram format: the compiled decoder equals the reference, and no mutant of a real
+datagram reaches a core unless it is one a peer could have sent (with a key: none does)."""
+
+import math
+
+import msgpack
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from common.core import wire
+from common.core.messages import MasterState, SlaveErrors
+from common.core.plausibility import Bounds
+from common.core.protocol import Endpoint, ErrorsReceived, Rejected, StateReceived
+from common.model import kernels
+
+NAMED = {"size", "shape", "version", "integrity", "mac", "not_msgpack", "type", "length", "header_field", "payload",
+         "wrong_direction", "unbound", "seq_jump", "stale", "duplicate", "too_old", "implausible_position",
+         "implausible_velocity", "implausible_acceleration", "implausible_status"}
+
+
+def captured(key=None):
+    """Real datagrams of a bound pair: STATEs at a slave, ERRORS at a master, HELLOs."""
+    m, s = Endpoint("master", key=key), Endpoint("slave", key=key)
+    s.receive_datagram(m.encode_hello(0.0), 0.0)
+    m.receive_datagram(s.encode_hello(0.0), 0.0)
+    states = [m.encode_state(MasterState(i, i / 1600, (0.1, 0.5 + i * 1e-3, 0.4), (0.2, -0.1, 0.3),
+                                         (1.0, -2.0, 3.0)), i / 1600) for i in range(1, 40)]
+    errors = [s.encode_errors(SlaveErrors(i, i / 1600, i, (0.01, -0.02, 0.03), (0.1, 0.2, 0.3),
+                                          (1.0, 2.0, 3.0), 0), i / 1600) for i in range(1, 40)]
+    return m, s, states, errors
+
+
+M, S, STATES, ERRORS = captured()
+BOUNDS = Bounds()
+
+
+def mutate(data: bytes, draw_ops) -> bytes:
+    b = bytearray(data)
+    for kind, pos, val in draw_ops:
+        if not b:
+            break
+        i = pos % len(b)
+        if kind == "flip":
+            b[i] ^= 1 << (val % 8)
+        elif kind == "byte":
+            b[i] = val
+        elif kind == "drop":
+            del b[i]
+        else:
+            b.insert(i, val)
+    return bytes(b)
+
+
+ops = st.lists(st.tuples(st.sampled_from(["flip", "byte", "drop", "insert"]), st.integers(0, 200),
+                         st.integers(0, 255)), min_size=1, max_size=3)
+
+
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here (no C compiler "
+                                                 "at install) or TELEOP_PURE_PYTHON is set")
+@settings(max_examples=3000, deadline=None)
+@given(st.sampled_from(STATES + ERRORS), ops, st.booleans())
+def test_the_compiled_decoder_equals_the_reference(datagram, mutation, keep_trailer):
+    body = mutate(datagram[:-4], mutation)
+    for bounds in (None, BOUNDS):
+        fast = kernels.wire.decode(body, bounds.packed if bounds else None)
+        if fast is not None:  # None: outside the plain grammar, the reference names it
+            assert fast == wire.decode_reference(body, bounds)
+
+
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here")
+@settings(max_examples=1000, deadline=None)
+@given(st.lists(st.one_of(st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=True, allow_infinity=True)),
+                min_size=0, max_size=20), st.booleans())
+def test_the_compiled_decoder_equals_the_reference_on_any_array_of_numbers(values, single):
+    try:
+        body = msgpack.packb([2, 2 + len(values) % 2, 1, 0, 1, 0.5, 0] + values, use_single_float=single)
+    except OverflowError:  # (a float64 that float32 cannot hold)
+        return
+    for bounds in (None, BOUNDS):
+        fast = kernels.wire.decode(body, bounds.packed if bounds else None)
+        if fast is not None:
+            assert fast == wire.decode_reference(body, bounds)
+
+
+def _plausible(ev):
+    b = Bounds()
+    if isinstance(ev, StateReceived):
+        m = ev.msg
+        return b.state((*m.q, *m.qd, *m.qdd)) is None and all(math.isfinite(x) for x in (*m.q, *m.qd, *m.qdd))
+    m = ev.msg
+    return b.errors((*m.e, *m.ed, *m.edd, m.status)) is None
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.integers(0, 77), ops)
+def test_a_mutant_is_refused_with_a_named_reason_or_is_a_believable_message(i, mutation):
+    m, s, states, errors = captured()
+    at, data = (s, states[i]) if i < 39 else (m, errors[i - 39])
+    c = at.counters
+    before = (c.rx, sum(c.rejected_by_reason.values()) + c.rx_accepted + c.rx_stale + c.rx_duplicate)
+    for ev in at.receive_datagram(mutate(data, mutation), 1.0):
+        if isinstance(ev, Rejected):
+            assert ev.reason in NAMED
+        elif isinstance(ev, (StateReceived, ErrorsReceived)):
+            assert _plausible(ev)
+    after = (c.rx, sum(c.rejected_by_reason.values()) + c.rx_accepted + c.rx_stale + c.rx_duplicate)
+    assert after[0] == before[0] + 1 and after[1] == before[1] + 1  # counted exactly once
+
+
+@settings(max_examples=2000, deadline=None)
+@given(st.integers(0, 77), ops)
+def test_with_a_key_every_mutant_is_refused(i, mutation):
+    key = b"k" * 32
+    m, s, states, errors = captured(key)
+    at, data = (s, states[i]) if i < 39 else (m, errors[i - 39])
+    mutant = mutate(data, mutation)
+    if mutant == data:
+        return  # (a flip and its undoing)
+    accepted = at.counters.rx_accepted
+    evs = at.receive_datagram(mutant, 1.0)
+    assert not any(isinstance(e, (StateReceived, ErrorsReceived)) for e in evs)
+    assert at.counters.rx_accepted == accepted
+
+
+def test_without_a_key_a_random_corruption_is_caught_by_the_crc():
+    import random
+    rng = random.Random(1)
+    accepted = 0
+    for n in range(20000):
+        m, s, states, _ = (M, S, STATES, ERRORS) if n else captured()
+        data = bytearray(rng.choice(STATES))
+        for _ in range(rng.randint(1, 3)):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+        fresh = Endpoint("slave")
+        fresh.session, fresh.peer_session = S.session, M.session
+        if any(isinstance(e, StateReceived) for e in fresh.receive_datagram(bytes(data), 0.01)) \
+                and bytes(data) not in STATES:
+            accepted += 1
+    assert accepted == 0
