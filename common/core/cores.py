@@ -228,6 +228,10 @@ class MasterCore:
         self.mode = MasterMode.WAITING
         self.transitions: list[tuple[float, str, str, str]] = []
         self._t_link_up = math.inf  # when the slave last began to report TRACKING
+        self._tau: Vec3 = ZERO3
+        self._fade_from: Vec3 | None = None
+        self._ramp_from: Vec3 = ZERO3  # the feedback when the link was lost, faded out over ramp_s
+        self._t_fade = 0.0
 
     def _event(self, event: str, now: float) -> None:
         new = MASTER_TRANSITIONS[(self.mode, event)]
@@ -236,7 +240,11 @@ class MasterCore:
             self.mode = new
 
     def link_lost(self, now: float) -> None:
+        """No feedback without the link; what the operator felt fades out over ``ramp_s``."""
         self.latest = None
+        if self._tau != ZERO3:
+            self._fade_from = self._tau
+            self._t_fade = now
         self._event("link_lost", now)
 
     def on_errors(self, msg: SlaveErrors, now: float) -> bool:
@@ -260,16 +268,27 @@ class MasterCore:
             self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3
             self.active = (False, False, False)
             self._t_link_up = math.inf  # the ramp starts when the slave tracks again, not at link-up
+            if self._fade_from is not None:
+                a = (now - self._t_fade) / self.safety.ramp_s
+                if a >= 1.0:
+                    self._fade_from = None
+                else:
+                    f, k = self._fade_from, 1.0 - a
+                    tau = (f[0] * k, f[1] * k, f[2] * k)
         else:
+            self._fade_from = None
             if self._t_link_up == math.inf:
                 self._t_link_up = now
+                self._ramp_from = self._tau  # zero, or what a fade-out had left: no step either way
             qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
             out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
             tau, self.e, self.active = out.tau, out.e, out.active
             alpha = (now - self._t_link_up) / self.safety.ramp_s
             if alpha < 1.0:
                 a = max(0.0, alpha)
-                tau = (tau[0] * a, tau[1] * a, tau[2] * a)
+                f = self._ramp_from
+                tau = (f[0] + a * (tau[0] - f[0]), f[1] + a * (tau[1] - f[1]), f[2] + a * (tau[2] - f[2]))
+        self._tau = tau
         self.seq += 1
         self._qdd_hist[self.seq % HISTORY] = qmdd
         return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd))

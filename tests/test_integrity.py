@@ -1,0 +1,169 @@
+"""Nothing corrupt or implausible reaches a device, with or without a key; no silent fault.
+
+The daemons run as real processes through a relay (tests/daemons.py) that rewrites or
+corrupts what crosses, as a peer written from docs/protocol.md, a buggy one, or a noisy
+link would.  Without a key: the CRC catches corruption, the plausibility bounds catch what
+a rewriting relay re-checksums.
+"""
+
+import math
+import random
+import subprocess
+import sys
+import time
+import zlib
+
+import msgpack
+import pytest
+
+from daemons import ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait
+
+pytestmark = pytest.mark.integration
+
+FREE = "config/scenarios/free.yaml"
+PAPER = "config/scenarios/paper.yaml"
+
+
+def reseal(body: bytes) -> bytes:
+    return body + zlib.crc32(body).to_bytes(4, "big")
+
+
+class Rewrite:
+    """Rewrites the n-th STATE master -> slave with ``change(fields)``, re-checksummed."""
+
+    def __init__(self, nth: int, change) -> None:
+        self.nth, self.change, self.seen, self.done = nth, change, 0, False
+
+    def __call__(self, direction, data):
+        if direction != "m2s" or self.done:
+            return data
+        fields = msgpack.unpackb(data[:-4])
+        if fields[1] != 2:
+            return data
+        self.seen += 1
+        if self.seen < self.nth:
+            return data
+        self.done = True
+        self.change(fields)
+        return reseal(msgpack.packb(fields))
+
+
+def _run_through(tmp_path, tap, seconds="6", scenario=FREE):
+    relay = Relay(free_udp_port(), free_udp_port(), tap)
+    m, s = start_pair_through(relay, tmp_path, "--scenario", scenario, "--duration", seconds)
+    try:
+        assert wait(m, 60) == 0 and wait(s, 60) == 0
+    finally:
+        relay.close()
+    return summary(tmp_path, "master"), summary(tmp_path, "slave")
+
+
+def _within_stops(path):
+    from common.model.dynamics import JointLimits
+    lim = JointLimits()
+    q = [column(path, f"q_s{j}") for j in (1, 2, 3)]
+    margin = 1e-3
+    for q1, q2, q3 in zip(*q):
+        assert lim.lower[0] + margin < q1 < lim.upper[0] - margin
+        assert lim.lower[1] + margin < q2 < lim.upper[1] - margin
+        assert lim.elbow_lower + margin < q3 - q2 < lim.elbow_upper - margin
+
+
+def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
+    tap = Rewrite(4000, lambda f: f.__setitem__(7, 1e306))  # 2.5 s of states in
+    ms, ss = _run_through(tmp_path, tap)
+    assert tap.done
+    assert ss["rejected_by_reason"] == {"implausible_position": 1}
+    assert ss["faults"] == 0 and ms["faults"] == 0 and ss["link_downs"] == 0
+    log = (tmp_path / "slave.log").read_text()
+    assert "WARNING refused 1 datagram(s) from the peer: implausible_position" in log
+    _within_stops(tmp_path / "slave.csv")
+    assert set(column(tmp_path / "slave.csv", "faults")) == {0.0}
+
+
+def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
+    tap = Rewrite(1600, lambda f: f.__setitem__(4, f[4] + 65000))
+    ms, ss = _run_through(tmp_path, tap)
+    assert tap.done and ss["rejected_by_reason"] == {"seq_jump": 1}
+    modes = column(tmp_path / "slave.csv", "mode")
+    link = column(tmp_path / "slave.csv", "link_ok")
+    up = [m for m, k in zip(modes, link) if k == 1.0]
+    not_tracking = sum(1 for m in modes if m in (1.0, 2.0)) / len(modes)
+    assert not_tracking < 0.10 and len(up) > 0.8 * len(modes)
+    assert ss["link_downs"] == 0
+
+
+def test_one_percent_corruption_both_ways_never_reaches_a_device(tmp_path):
+    rng = random.Random(4)
+    corrupted = {"n": 0}
+
+    def corrupt(direction, data):
+        if rng.random() < 0.01:
+            b = bytearray(data)
+            for _ in range(rng.randint(1, 3)):
+                b[rng.randrange(len(b))] = rng.randrange(256)
+            corrupted["n"] += 1
+            return bytes(b)
+        return data
+
+    ms, ss = _run_through(tmp_path, corrupt, seconds="20", scenario=PAPER)
+    assert corrupted["n"] > 300
+    refused = sum(ss["rejected_by_reason"].values()) + sum(ms["rejected_by_reason"].values())
+    assert refused >= 0.95 * corrupted["n"]  # the rest: a byte replaced by itself
+    for r in (ss, ms):
+        assert set(r["rejected_by_reason"]) <= {"integrity", "shape", "size", "version"}, r["rejected_by_reason"]
+    tau = [abs(x) for j in (1, 2, 3) for x in column(tmp_path / "slave.csv", f"tau_s{j}")]
+    assert max(tau) < 0.30
+    assert ss["faults"] == 0 and ms["faults"] == 0
+    _within_stops(tmp_path / "slave.csv")
+
+
+def test_a_peer_that_never_answers_is_said_at_warning(tmp_path):
+    s = start("slave", tmp_path, free_udp_port(), free_udp_port(), "--scenario", FREE, "--duration", "4.5")
+    assert wait(s, 30) == 0
+    log = (tmp_path / "slave.log").read_text()
+    assert "WARNING waiting for the master at 127.0.0.1:" in log and "nothing valid from it for 3 s" in log
+
+
+def test_bad_outputs_and_gains_exit_2_at_start_with_one_line(tmp_path):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "slave", "--duration", "5", *args], cwd=ROOT,
+                              capture_output=True, text=True, timeout=30)
+    for args, needle in ((["--summary-json", "/proc/teleop.json"], "--summary-json"),
+                         (["--summary-json", "/dev/null"], "not a regular file"),
+                         (["--record", str(tmp_path)], "a directory"),
+                         (["--status-file", str(tmp_path / "no" / "s.json")], "does not exist")):
+        t0 = time.monotonic()
+        r = run(*args)
+        assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and time.monotonic() - t0 < 4.0  # at start, not at the end
+    cfg = tmp_path / "kp.yaml"
+    cfg.write_text("control:\n  kp: [1e308, 400, 400]\n")
+    r = run("--config", str(cfg))
+    assert r.returncode == 2 and "control.kp[0]" in r.stderr and str(cfg) in r.stderr
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")  # documented: an empty file is all defaults
+    r = run("--config", str(empty), "--duration", "0.3")
+    assert r.returncode == 0, r.stderr
+
+
+def test_a_disk_that_fills_during_the_run_shows_as_lost_rows(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root): no disk to fill")
+    try:
+        r = subprocess.run([sys.executable, "-m", "slave", "--duration", "4", "--record", str(mnt / "slave.csv"),
+                            "--summary-json", str(tmp_path / "slave.json")], cwd=ROOT, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        s = summary(tmp_path, "slave")
+        tr = s["trace"]
+        written = len(read_csv(mnt / "slave.csv")[1]) if (mnt / "slave.csv").exists() else 0
+        assert tr["lost_on_disk"] > 0 and tr["write_error"]
+        assert written + tr["lost_on_disk"] + tr["dropped_in_loop"] >= tr["rows"] - 1300  # a batch or two
+        assert "cannot write the trace" in r.stderr
+        assert s["missed_ticks"] < 0.05 * s["ticks"]
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
