@@ -64,7 +64,8 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
         "estimator": {"bandwidth_hz": 20},
         "model": {"constants": "public_copy" if role == "slave" else "paper", "coriolis": "christoffel"},
         "device": {"backend": "simulated",
-                   "simulated": {"substeps": 2, "encoder_quantum": 4e-4, "torque_limit": [0.35, 0.35, 0.35]},
+                   "simulated": {"substeps": 2, "encoder_quantum": 4e-4, "torque_limit": [0.35, 0.35, 0.35],
+                                 "restitution": 0.0 if role == "master" else 0.2},
                    "openhaptics": {"library": "/nonexistent/libHD.so", "device_name": "Default Device",
                                    "torque_limit": [0.3, 0.3, 0.3]}},
         "network": {"listen": "127.0.0.1:1", "peer": "127.0.0.1:2", "delay_ms": 5, "jitter_ms": 0, "loss": 0,
@@ -188,9 +189,13 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert "t_e per episode" in (tmp_path / "st" / "report.md").read_text()
 
 
+# flags of other programs that the docs name (dockerd's real-time budget)
+OTHER_PROGRAMS = {"--cpu-rt-runtime"}
+
+
 def _documented_flags() -> set[str]:
     text = (ROOT / "README.md").read_text() + (ROOT / "docs" / "config.md").read_text()
-    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text))
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)) - OTHER_PROGRAMS
 
 
 def _documented_keys() -> set[str]:

@@ -91,7 +91,7 @@ def test_overspeed_trips_to_hold_until_quiet():
     assert any(ev == "limit" for _, _, ev, _ in core.transitions)
 
 
-def test_master_feedback_is_zero_without_link_and_ramped_after_it():
+def test_master_feedback_fades_out_without_link_and_ramps_in_when_the_slave_tracks():
     core = MasterCore(PhantomOmni(), GAINS, Thresholds.degrees(3, 7, 7), 20.0)
     q = (0.0, 0.5, 0.5)
     for i in range(10):
@@ -101,11 +101,20 @@ def test_master_feedback_is_zero_without_link_and_ramped_after_it():
     taus = [core.step((10 + i) * DT, q)[0][0] for i in range(800)]
     assert taus[0] == pytest.approx(0.0, abs=1e-3) and abs(taus[-1]) > 0.2
     assert max(abs(b - a) for a, b in zip(taus, taus[1:])) < 0.01  # ramped in over 0.3 s
+    last = taus[-1]
     core.link_lost(1.0)
-    assert core.step(1.0, q)[0] == Z and core.mode is MasterMode.NO_FEEDBACK
+    fade = [core.step(1.0 + i * DT, q)[0][0] for i in range(0, 600)]
+    assert core.mode is MasterMode.NO_FEEDBACK
+    assert fade[0] == pytest.approx(last) and fade[-1] == 0.0  # gone within ramp_s = 0.3 s ...
+    assert max(abs(b - a) for a, b in zip([last] + fade, fade)) < 0.005  # ... at a bounded rate
+    assert all(abs(x) <= abs(last) + 1e-12 for x in fade)
     resuming = SlaveErrors(2, 0.0, 800, (0.3, 0.0, 0.0), Z, Z, int(SlaveMode.RESUMING))
-    core.on_errors(resuming, 1.0)
-    assert core.step(1.0 + DT, q)[0] == Z  # no feedback on a slave that is still resynchronising
+    core.on_errors(resuming, 1.5)
+    assert core.step(1.5 + DT, q)[0] == Z  # no feedback on a slave that is still resynchronising
+    tracking = SlaveErrors(3, 0.0, 1400, (0.3, 0.0, 0.0), Z, Z, int(SlaveMode.TRACKING))
+    core.on_errors(tracking, 1.6)
+    back = [core.step(1.6 + i * DT, q)[0][0] for i in range(1, 800)]
+    assert abs(back[0]) < 0.01 and abs(back[-1]) > 0.2  # ramped from the slave's first TRACKING report
 
 
 def test_non_finite_torque_never_reaches_the_device():

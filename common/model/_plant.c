@@ -8,28 +8,128 @@
  */
 #include "omni.h"
 
+/* solve_sym3 of common/model/dynamics.py: M x = b for symmetric M by the adjugate */
+static void solve_sym3(const double *m, const double *b, double *x) {
+    double m11 = m[0], m12 = m[1], m13 = m[2], m22 = m[3], m23 = m[4], m33 = m[5];
+    double a11 = m22 * m33 - m23 * m23;
+    double a12 = m13 * m23 - m12 * m33;
+    double a13 = m12 * m23 - m13 * m22;
+    double a22 = m11 * m33 - m13 * m13;
+    double a23 = m12 * m13 - m11 * m23;
+    double a33 = m11 * m22 - m12 * m12;
+    double det = m11 * a11 + m12 * a12 + m13 * a13;
+    double inv = 1.0 / det;
+    x[0] = (a11 * b[0] + a12 * b[1] + a13 * b[2]) * inv;
+    x[1] = (a12 * b[0] + a22 * b[1] + a23 * b[2]) * inv;
+    x[2] = (a13 * b[0] + a23 * b[1] + a33 * b[2]) * inv;
+}
+
+static double det3(const double *c0, const double *c1, const double *c2) {
+    return (c0[0] * (c1[1] * c2[2] - c2[1] * c1[2]) - c1[0] * (c0[1] * c2[2] - c2[1] * c0[2])
+            + c2[0] * (c0[1] * c1[2] - c1[1] * c0[2]));
+}
+
+/* dynamics._solve_small: g x = b for n = 1..3 by Cramer's rule (g row-major, n x n) */
+static void solve_small(int n, double g[3][3], const double *b, double *x) {
+    if (n == 1) { x[0] = b[0] / g[0][0]; return; }
+    if (n == 2) {
+        double det = g[0][0] * g[1][1] - g[0][1] * g[1][0];
+        x[0] = (b[0] * g[1][1] - g[0][1] * b[1]) / det;
+        x[1] = (g[0][0] * b[1] - b[0] * g[1][0]) / det;
+        return;
+    }
+    double cols[3][3];
+    for (int j = 0; j < 3; j++) for (int i = 0; i < 3; i++) cols[j][i] = g[i][j];
+    double det = det3(cols[0], cols[1], cols[2]);
+    for (int i = 0; i < 3; i++) {
+        const double *c[3] = {cols[0], cols[1], cols[2]};
+        c[i] = b;
+        x[i] = det3(c[0], c[1], c[2]) / det;
+    }
+}
+
+/* dynamics.impact: the inelastic impact's velocity change, active sets smallest first */
+static void impact(const double *m, double cons[3][4], int cnt, const double *v, double *d) {
+    static const int subsets[7] = {1, 2, 4, 3, 5, 6, 7};
+    double n[3][3], w[3][3], b[3], g[3][3];
+    int any = 0;
+    d[0] = d[1] = d[2] = 0.0;
+    for (int i = 0; i < cnt; i++) {
+        for (int j = 0; j < 3; j++) n[i][j] = cons[i][j] * cons[i][3];
+        solve_sym3(m, n[i], w[i]);
+        b[i] = n[i][0] * v[0] + n[i][1] * v[1] + n[i][2] * v[2];
+        if (b[i] > 0.0) any = 1;
+    }
+    if (!any) return;
+    for (int i = 0; i < cnt; i++)
+        for (int j = 0; j < cnt; j++) g[i][j] = n[i][0] * w[j][0] + n[i][1] * w[j][1] + n[i][2] * w[j][2];
+    for (int s = 0; s < 7; s++) {
+        int sub = subsets[s];
+        if (sub >> cnt) continue;
+        int act[3], na = 0;
+        for (int i = 0; i < cnt; i++) if (sub >> i & 1) act[na++] = i;
+        double gs[3][3], bs[3], mu[3];
+        for (int i = 0; i < na; i++) {
+            bs[i] = b[act[i]];
+            for (int j = 0; j < na; j++) gs[i][j] = g[act[i]][act[j]];
+        }
+        solve_small(na, gs, bs, mu);
+        int neg = 0;
+        for (int i = 0; i < na; i++) if (mu[i] < 0.0) neg = 1;
+        if (neg) continue;
+        double dd[3] = {0.0, 0.0, 0.0};
+        for (int i = 0; i < na; i++) {
+            dd[0] += mu[i] * w[act[i]][0];
+            dd[1] += mu[i] * w[act[i]][1];
+            dd[2] += mu[i] * w[act[i]][2];
+        }
+        int ok = 1;
+        for (int i = 0; i < cnt && ok; i++) {
+            if (sub >> i & 1) continue;
+            double r = b[i] - (n[i][0] * dd[0] + n[i][1] * dd[1] + n[i][2] * dd[2]);
+            if (r > 1e-12 * (1.0 + fabs(b[i]))) ok = 0;
+        }
+        if (ok) { d[0] = dd[0]; d[1] = dd[1]; d[2] = dd[2]; return; }
+    }
+}
+
+/* JointLimits.project: clamp q, then an impact in the metric of M on each stop hit */
 static int project(const double *P, double *q, double *qd) {
     const double *lo = P + P_LO, *hi = P + P_HI;
     double elo = P[P_ELO], ehi = P[P_EHI];
-    int hit = 0;
+    double cons[3][4];
+    int nc = 0;
     for (int i = 0; i < 2; i++) {
-        if (q[i] < lo[i]) { q[i] = lo[i]; if (qd[i] < 0.0) qd[i] = 0.0; hit = 1; }
-        else if (q[i] > hi[i]) { q[i] = hi[i]; if (qd[i] > 0.0) qd[i] = 0.0; hit = 1; }
+        if (q[i] < lo[i] || q[i] > hi[i]) {
+            int upper = q[i] > hi[i];
+            q[i] = upper ? hi[i] : lo[i];
+            cons[nc][0] = i == 0; cons[nc][1] = i == 1; cons[nc][2] = 0.0; cons[nc][3] = upper ? 1.0 : -1.0;
+            nc++;
+        }
     }
     double q3_lo = lo[2] > q[1] + elo ? lo[2] : q[1] + elo;
     double q3_hi = hi[2] < q[1] + ehi ? hi[2] : q[1] + ehi;
     if (q[2] < q3_lo) {
         q[2] = q3_lo;
-        double floor_v = q3_lo > lo[2] ? qd[1] : 0.0;
-        if (qd[2] < floor_v) qd[2] = floor_v;
-        hit = 1;
+        int elbow = q3_lo > lo[2];
+        cons[nc][0] = 0.0; cons[nc][1] = elbow ? -1.0 : 0.0; cons[nc][2] = 1.0; cons[nc][3] = -1.0;
+        nc++;
     } else if (q[2] > q3_hi) {
         q[2] = q3_hi;
-        double ceil_v = q3_hi < hi[2] ? qd[1] : 0.0;
-        if (qd[2] > ceil_v) qd[2] = ceil_v;
-        hit = 1;
+        int elbow = q3_hi < hi[2];
+        cons[nc][0] = 0.0; cons[nc][1] = elbow ? -1.0 : 0.0; cons[nc][2] = 1.0; cons[nc][3] = 1.0;
+        nc++;
     }
-    return hit;
+    if (nc == 0) return 1;
+    double mb[9];
+    omni_mass_bias(P + P_K, P[P_PRINTED] != 0.0, q[1], q[2], 0.0, 0.0, 0.0, mb);
+    double d[3];
+    impact(mb, cons, nc, qd, d);
+    double e1 = 1.0 + P[P_RESTITUTION];
+    qd[0] -= e1 * d[0];
+    qd[1] -= e1 * d[1];
+    qd[2] -= e1 * d[2];
+    return 1;
 }
 
 static int obstacles(const double *P, int n_obst, const double *q, const double *qd, double *out) {

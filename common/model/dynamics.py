@@ -103,44 +103,113 @@ class JointLimits:
         d = q3 - q2
         return self.elbow_lower <= d <= self.elbow_upper
 
-    def project(self, q: list[float], qd: list[float]) -> bool:
-        """Clamp q in place onto the allowed set, killing the velocity into a stop.
+    def project(self, q: list[float], qd: list[float], k: Sequence[float] | None = None,
+                restitution: float = 0.0) -> bool:
+        """A hard stop: clamp q in place onto the allowed set, then an impact in the metric of M.
 
-        Returns True when a stop was hit.  Used by the simulator as an inelastic
-        hard stop.
+        Each stop that is hit is a constraint a . q on the blocked coordinate (a joint, or the
+        elbow angle q3 - q2: a = (0, -1, 1)).  The inelastic impact (``impact``) is the
+        M-weighted projection: the velocity that stops every blocked coordinate moving into
+        its stop and keeps the rest of the motion with the least change of kinetic energy,
+        several stops at once solved together (Brogliato, Nonsmooth Mechanics, 3rd ed.,
+        ch. 4-5).  With restitution e in [0, 1] the change is (1 + e) times it, which changes
+        kinetic energy by -(1 - e^2)/2 Delta' M Delta <= 0: it never increases.  ``k``: the plant's constants, for M;
+        without them M is taken as the identity (the older per-joint stop).
+        Returns True when a stop was hit.  common/model/_plant.c has the same arithmetic.
         """
         lo, hi = self.lower, self.upper
         q1, q2, q3 = q
         if (lo[0] <= q1 <= hi[0] and lo[1] <= q2 <= hi[1] and lo[2] <= q3 <= hi[2]
                 and self.elbow_lower <= q3 - q2 <= self.elbow_upper):
             return False
-        hit = False
+        # the active constraints: (a1, a2, a3, side) with side +1 at an upper stop, -1 at a lower
+        cons = []
         for i in (0, 1):
             if q[i] < lo[i]:
                 q[i] = lo[i]
-                if qd[i] < 0.0:
-                    qd[i] = 0.0
-                hit = True
+                cons.append(_UNIT[i] + (-1.0,))
             elif q[i] > hi[i]:
                 q[i] = hi[i]
-                if qd[i] > 0.0:
-                    qd[i] = 0.0
-                hit = True
+                cons.append(_UNIT[i] + (1.0,))
         q3_lo = max(lo[2], q[1] + self.elbow_lower)
         q3_hi = min(hi[2], q[1] + self.elbow_upper)
         if q[2] < q3_lo:
             q[2] = q3_lo
-            floor_v = qd[1] if q3_lo > lo[2] else 0.0
-            if qd[2] < floor_v:
-                qd[2] = floor_v
-            hit = True
+            cons.append((0.0, -1.0, 1.0, -1.0) if q3_lo > lo[2] else (0.0, 0.0, 1.0, -1.0))
         elif q[2] > q3_hi:
             q[2] = q3_hi
-            ceil_v = qd[1] if q3_hi < hi[2] else 0.0
-            if qd[2] > ceil_v:
-                qd[2] = ceil_v
-            hit = True
-        return hit
+            cons.append((0.0, -1.0, 1.0, 1.0) if q3_hi < hi[2] else (0.0, 0.0, 1.0, 1.0))
+        if not cons:
+            return True
+        if k is None:
+            m = (1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+        else:
+            m = mass_and_bias(k, q[1], q[2], 0.0, 0.0, 0.0)[:6]
+        d = impact(m, cons, qd)
+        e1 = 1.0 + restitution
+        qd[0] -= e1 * d[0]
+        qd[1] -= e1 * d[1]
+        qd[2] -= e1 * d[2]
+        return True
+
+
+def _solve_small(g: list[list[float]], b: list[float]) -> list[float]:
+    """g x = b for n = 1, 2, 3 by Cramer's rule (the same arithmetic as _plant.c)."""
+    n = len(b)
+    if n == 1:
+        return [b[0] / g[0][0]]
+    if n == 2:
+        det = g[0][0] * g[1][1] - g[0][1] * g[1][0]
+        return [(b[0] * g[1][1] - g[0][1] * b[1]) / det, (g[0][0] * b[1] - b[0] * g[1][0]) / det]
+
+    def det3(c0, c1, c2):
+        return (c0[0] * (c1[1] * c2[2] - c2[1] * c1[2]) - c1[0] * (c0[1] * c2[2] - c2[1] * c0[2])
+                + c2[0] * (c0[1] * c1[2] - c1[1] * c0[2]))
+    cols = [[g[0][j], g[1][j], g[2][j]] for j in range(3)]
+    det = det3(*cols)
+    return [det3(*[b if j == i else cols[j] for j in range(3)]) / det for i in range(3)]
+
+
+# subsets of up to three constraints, smallest first: the first one whose solution is
+# consistent is the solution of the impact problem (a strictly convex QP)
+_SUBSETS = sorted(range(1, 8), key=lambda s: (bin(s).count("1"), s))
+
+
+def impact(m: Sequence[float], cons: list, v: Sequence[float]) -> tuple[float, float, float]:
+    """The inelastic impact's velocity change: Delta = M^-1 sum mu_j n_j with mu >= 0, the
+    least kinetic-energy change that leaves no constraint n_i . (v - Delta) > 0 (n_i = side
+    times a_i), complementary (mu_i > 0 only where n_i . (v - Delta) = 0).  Solved exactly
+    by trying the active sets, smallest first."""
+    n = [(c[0] * c[3], c[1] * c[3], c[2] * c[3]) for c in cons]
+    w = [solve_sym3(*m, *ni) for ni in n]
+    b = [ni[0] * v[0] + ni[1] * v[1] + ni[2] * v[2] for ni in n]
+    if all(x <= 0.0 for x in b):
+        return (0.0, 0.0, 0.0)
+    cnt = len(n)
+    g = [[n[i][0] * w[j][0] + n[i][1] * w[j][1] + n[i][2] * w[j][2] for j in range(cnt)] for i in range(cnt)]
+    for subset in _SUBSETS:
+        if subset >> cnt:
+            continue
+        act = [i for i in range(cnt) if subset >> i & 1]
+        mu = _solve_small([[g[i][j] for j in act] for i in act], [b[i] for i in act])
+        if min(mu) < 0.0:
+            continue
+        d = [0.0, 0.0, 0.0]
+        for mj, j in zip(mu, act):
+            d[0] += mj * w[j][0]
+            d[1] += mj * w[j][1]
+            d[2] += mj * w[j][2]
+        ok = True
+        for i in range(cnt):
+            if i not in act and b[i] - (n[i][0] * d[0] + n[i][1] * d[1] + n[i][2] * d[2]) > 1e-12 * (1.0 + abs(b[i])):
+                ok = False
+                break
+        if ok:
+            return (d[0], d[1], d[2])
+    return (0.0, 0.0, 0.0)  # not reached for independent constraints
+
+
+_UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 
 # ---------------------------------------------------------------------------

@@ -47,6 +47,7 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
     sim = cfg.simulated
     return make_device("simulated", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
                        encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,
+                       restitution=sim.restitution,
                        environment=env, t0=t0, **kwargs)
 
 

@@ -35,6 +35,7 @@ class SimDeviceSettings:
     substeps: int = 2
     encoder_quantum: float = DEFAULT_ENCODER_QUANTUM
     torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
+    restitution: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         encoder_quantum=sim.number("encoder_quantum", DEFAULT_ENCODER_QUANTUM, nonneg=True, maximum=0.01),
         torque_limit=sim.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
                                 maximum=MAX_TORQUE),
+        restitution=sim.number("restitution", 0.0, nonneg=True, maximum=1.0),
     )
     sim.done()
     oh = dev.section("openhaptics")

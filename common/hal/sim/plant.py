@@ -10,7 +10,8 @@ integrates every whole internal step between the previous call and ``now`` with
 the torque last written (zero-order hold, as a DAC does).
 
 What makes it behave like the device rather than echo commands:
-* joint ranges are inelastic hard stops (``JointLimits.project``);
+* joint ranges are hard stops, impacts in the metric of M that never add kinetic energy
+  (``JointLimits.project``; restitution 0 by default: inelastic);
 * commanded torque is saturated to the motor limits;
 * viscous and Coulomb friction (Coulomb regularised by tanh over a small
   velocity band, so the step stays stable);
@@ -68,6 +69,7 @@ def _compiled_params(dev: "SimulatedOmni") -> bytes | None:
     put(L["P_ELO"], [lim.elbow_lower])
     put(L["P_EHI"], [lim.elbow_upper])
     put(L["P_PRINTED"], [float(dev._printed)])
+    put(L["P_RESTITUTION"], [dev.restitution])
     put(L["P_NOBST"], [float(len(items))])
     for i, it in enumerate(items):
         o = L["HEAD_LEN"] + L["OBST_LEN"] * i
@@ -93,6 +95,7 @@ class SimulatedOmni(Device):
                  viscous: Sequence[float] = (2e-4, 2e-4, 2e-4),
                  coulomb: Sequence[float] = (3e-3, 3e-3, 3e-3),
                  coulomb_velocity: float = 5e-3,
+                 restitution: float = 0.0,
                  torque_limit: Sequence[float] = DEFAULT_TORQUE_LIMIT,
                  environment: Environment | None = None,
                  t0: float = 0.0) -> None:
@@ -110,6 +113,10 @@ class SimulatedOmni(Device):
         self.viscous = tuple(float(v) for v in viscous)
         self.coulomb = tuple(float(v) for v in coulomb)
         self.coulomb_velocity = float(coulomb_velocity)
+        if not 0.0 <= restitution <= 1.0:
+            raise DeviceError(f"restitution must be within 0..1, got {restitution}")
+        self.restitution = float(restitution)
+        """Coefficient of restitution at the hard stops (0: inelastic)."""
         self.environment = environment
         q = [float(v) for v in q0]
         if not self.limits.contains(*q):
@@ -193,6 +200,7 @@ class SimulatedOmni(Device):
         lo1, lo2, lo3 = lim.lower
         hi1, hi2, hi3 = lim.upper
         elo, ehi = lim.elbow_lower, lim.elbow_upper
+        restitution = self.restitution
         tanh = math.tanh
         e1 = e2 = e3 = 0.0
         t = self.t
@@ -224,7 +232,7 @@ class SimulatedOmni(Device):
             q[0], q[1], q[2] = q1, q2, q3
             qd[0], qd[1], qd[2] = qd1, qd2, qd3
             if not (lo1 <= q1 <= hi1 and lo2 <= q2 <= hi2 and lo3 <= q3 <= hi3 and elo <= q3 - q2 <= ehi):
-                at_stop = lim.project(q, qd)
+                at_stop = lim.project(q, qd, k, restitution)
             else:
                 at_stop = False
             t += h
