@@ -77,6 +77,7 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
     }
     if role == "master":
         cfg["control"]["threshold_deg"] = [3, 7, 7]
+        cfg["control"]["gravity_compensation"] = "always"
     return cfg
 
 
@@ -84,7 +85,10 @@ SCENARIO = {
     "name": "every_key", "duration_s": 2.0, "delay_ms": 20, "startup_s": 0.5,
     "operator": {"waypoints_deg": [[0.0, 0, 30, 20], [1.0, 10, 32, 22], [2.0, 0, 30, 20]],
                  "sines": [{"joint": 3, "amplitude_deg": 2, "period_s": 1.0, "phase_deg": 10, "start_s": 0.2}],
-                 "hand": {"stiffness": [4, 4, 4], "damping": [0.06, 0.06, 0.04], "gravity_support": 1.0}},
+                 "hand": {"stiffness": [4, 4, 4], "damping": [0.06, 0.06, 0.04], "gravity_support": 1.0},
+                 "model": "reactive",
+                 "reactive": {"reaction_s": 0.15, "hold_level": 0.02, "withdraw_level": 0.03, "hold_s": 0.5,
+                              "adapt_s": 0.4}},
     "obstacles": [{"type": "joint_wall", "joint": 1, "side": "upper", "position_deg": 6, "stiffness": 4.0,
                    "damping": 0.02},
                   {"type": "sponge", "point": [0.0, 0.2, 0.0], "normal": [0, -1, 0], "stiffness": 120,
@@ -184,7 +188,7 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     r = run("teleop-plot", [str(tmp_path / "rt")])
     assert r.returncode == 0 and all((tmp_path / "rt" / f"joint{j}.png").exists() for j in (1, 2, 3))
     r = run("teleop-study", ["--scenario", str(f["scenario"]), "--mode", "virtual", "--out", str(tmp_path / "st"),
-                             "--delays", "0,100", *cfgs])
+                             "--delays", "0,100", "--compare-gravity", *cfgs])
     assert r.returncode == 0, r.stderr
     assert "t_e per episode" in (tmp_path / "st" / "report.md").read_text()
 

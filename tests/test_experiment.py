@@ -25,11 +25,24 @@ PAPER_BOUND_DEG = (2.0, 6.0, 6.0)  # the tracking the paper reports in free moti
 @pytest.fixture(scope="module")
 def runs():
     out = {}
-    for name in ("free", "paper"):
-        sc = load_scenario(f"config/scenarios/{name}.yaml")
+    # "paper": the scripted operator (the paper's reproduction, contact times set by the
+    # script); "reactive": paper.yaml as shipped, whose operator reacts to what it feels
+    for name, path in (("free", "free"), ("paper", "paper_scripted"), ("reactive", "paper")):
+        sc = load_scenario(f"config/scenarios/{path}.yaml")
         for delay in (0.0, 500.0):
             out[(name, delay)] = run_virtual(sc, MASTER, SLAVE, delay_ms=delay)
     return out
+
+
+def test_a_reactive_operator_who_feels_the_contact_later_leaves_it_later(runs):
+    c0 = runs[("reactive", 0.0)].summary["contacts"]
+    c5 = runs[("reactive", 500.0)].summary["contacts"]
+    first0, first5 = c0[0], c5[0]  # the side sponge, met first in both runs
+    d0, d5 = first0["end_s"] - first0["start_s"], first5["end_s"] - first5["start_s"]
+    assert d5 >= d0 + 0.3, (d0, d5)
+    # and the scripted operator does not: its contact lasts what the script says at both delays
+    s0, s5 = (runs[("paper", d)].summary["contacts"][0] for d in (0.0, 500.0))
+    assert abs((s5["end_s"] - s5["start_s"]) - (s0["end_s"] - s0["start_s"])) < 0.2
 
 
 @pytest.mark.parametrize("delay", [0.0, 500.0])

@@ -44,6 +44,7 @@ def throw(kind: str, rng: random.Random):
     return q, qd
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", STOPS)
 def test_an_impact_at_every_stop_type_never_adds_kinetic_energy(kind):
     rng = random.Random(hash(kind) & 0xFFFF)
@@ -97,6 +98,7 @@ def _free_plant():
     return PhantomOmni(params=OmniParameters().scaled([1.0] * 7 + [0.0] * 3))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compiled", [True, False])
 def test_thrown_into_the_stops_the_simulated_device_never_gains_energy_at_a_hit(compiled):
     if compiled and kernels.plant is None:

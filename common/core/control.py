@@ -15,7 +15,7 @@ from functools import partial
 from typing import NamedTuple, Sequence
 
 from ..model import kernels
-from ..model.dynamics import PhantomOmni, mass_and_bias
+from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
 from .messages import new as _new
 
 # the optional compiled kernel (common/model/_control.c): the arithmetic of computed_torque_pd below
@@ -180,8 +180,14 @@ class MasterLaw:
 
     SLAVE_ACCEL_FORMS = ("zero", "reconstructed")
 
+    GRAVITY_FORMS = ("thresholded", "always")
+
     def __init__(self, model: PhantomOmni, gains: Gains, thresholds: Thresholds,
-                 slave_accel: str = "zero") -> None:
+                 slave_accel: str = "zero", gravity_compensation: str = "thresholded") -> None:
+        if gravity_compensation not in self.GRAVITY_FORMS:
+            raise ValueError(f"gravity_compensation must be one of {self.GRAVITY_FORMS}, got {gravity_compensation!r}")
+        self.gravity_compensation = gravity_compensation
+        self._always_n = gravity_compensation == "always"
         if slave_accel not in self.SLAVE_ACCEL_FORMS:
             raise ValueError(f"slave_accel must be one of {self.SLAVE_ACCEL_FORMS}, got {slave_accel!r}")
         self.model = model
@@ -197,6 +203,8 @@ class MasterLaw:
         eps = self.thresholds.eps
         active = (abs(em[0]) >= eps[0], abs(em[1]) >= eps[1], abs(em[2]) >= eps[2])
         if not (active[0] or active[1] or active[2]):
+            if self._always_n:
+                return _new(MasterOutput, (gravity3(self.model.params.k, qm[1], qm[2]), em, active))
             return _new(MasterOutput, (ZERO3, em, active))
         emd = (-esd[0], -esd[1], -esd[2])
         if self._reconstruct:
@@ -204,7 +212,12 @@ class MasterLaw:
         else:
             qsdd = ZERO3
         full = self._torque(qm, qmd, qsdd, em, emd)
-        tau = (full[0] if active[0] else 0.0,
-               full[1] if active[1] else 0.0,
-               full[2] if active[2] else 0.0)
+        if self._always_n:
+            # N̂(θm) at every tick, plus eq 25's remainder on the joints past their threshold
+            n = gravity3(self.model.params.k, qm[1], qm[2])
+            tau = (full[0] if active[0] else n[0], full[1] if active[1] else n[1], full[2] if active[2] else n[2])
+        else:
+            tau = (full[0] if active[0] else 0.0,
+                   full[1] if active[1] else 0.0,
+                   full[2] if active[2] else 0.0)
         return _new(MasterOutput, (tau, em, active))

@@ -213,8 +213,9 @@ class MasterCore:
     """Master: eq 25 from the slave's errors; zero without the link, ramped back in after it."""
 
     def __init__(self, model: PhantomOmni, gains: Gains, thresholds: Thresholds, bandwidth_hz: float,
-                 slave_accel: str = "zero", safety: SafetySettings | None = None) -> None:
-        self.law = MasterLaw(model, gains, thresholds, slave_accel)
+                 slave_accel: str = "zero", safety: SafetySettings | None = None,
+                 gravity_compensation: str = "thresholded") -> None:
+        self.law = MasterLaw(model, gains, thresholds, slave_accel, gravity_compensation)
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.safety = safety or SafetySettings()
         self.seq = 0
@@ -243,7 +244,7 @@ class MasterCore:
         """No feedback without the link; what the operator felt fades out over ``ramp_s``."""
         self.latest = None
         if self._tau != ZERO3:
-            self._fade_from = self._tau
+            self._fade_from = self._tau  # (toward zero, or toward N̂ with gravity_compensation "always")
             self._t_fade = now
         self._event("link_lost", now)
 
@@ -264,7 +265,8 @@ class MasterCore:
         qm, qmd, qmdd = est
         err = self.latest
         if err is None or err.status != SlaveMode.TRACKING:
-            tau = ZERO3
+            # no feedback; with gravity_compensation "always" the stylus's weight stays carried
+            tau = gravity3(self.law.model.params.k, qm[1], qm[2]) if self.law._always_n else ZERO3
             self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3
             self.active = (False, False, False)
             self._t_link_up = math.inf  # the ramp starts when the slave tracks again, not at link-up
@@ -274,7 +276,7 @@ class MasterCore:
                     self._fade_from = None
                 else:
                     f, k = self._fade_from, 1.0 - a
-                    tau = (f[0] * k, f[1] * k, f[2] * k)
+                    tau = (tau[0] + k * (f[0] - tau[0]), tau[1] + k * (f[1] - tau[1]), tau[2] + k * (f[2] - tau[2]))
         else:
             self._fade_from = None
             if self._t_link_up == math.inf:

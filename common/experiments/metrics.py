@@ -79,3 +79,38 @@ def summarize(t: np.ndarray, e_m: np.ndarray, tau_h: np.ndarray, contact: np.nda
             "tau_h_max_abs_nm": round(float(np.max(np.abs(tau_h[:, j]))) if len(t) else 0.0, 6),
         }
     return out
+
+
+def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) -> dict:
+    """How a contact went, from the merged trace (TRACE_COLUMNS) and the scenario's obstacles.
+
+    ``peak_force_n`` and ``max_penetration_mm``: from the slave's true angles and the
+    surfaces' geometry (a sponge's spring force k * depth; a joint wall's in N*m);
+    ``chatter``: the tick-to-tick change of the slave's and the master's torque while in
+    contact (rms and max, N*m); ``saturated_fraction``: of the contact ticks, those with a
+    slave torque at its limit (a limit cycle spends its time there); ``contact_s`` in all.
+    """
+    from ..model.dynamics import tip_position  # (the model layer: no cycle)
+
+    t, qs = trace[:, 0], trace[:, 4:7]
+    contact = trace[:, 19] > 0.5
+    out: dict = {"contact_s": round(float(contact.sum() * (t[1] - t[0])) if len(t) > 1 else 0.0, 4)}
+    depth_max, force_max = 0.0, 0.0
+    for ob in obstacles:
+        if hasattr(ob, "normal"):
+            tips = np.array([tip_position(*q) for q in qs[:: max(1, len(qs) // 20000)]])
+            depth = -((tips - np.asarray(ob.point)) @ np.asarray(ob.normal))
+            d = float(max(0.0, depth.max()))
+            depth_max = max(depth_max, d)
+            force_max = max(force_max, ob.stiffness * d)
+    out["max_penetration_mm"] = round(depth_max * 1e3, 3)
+    out["peak_force_n"] = round(force_max, 3)
+    if contact.sum() > 1:
+        both = contact[1:] & contact[:-1]
+        for name, cols in (("slave", slice(13, 16)), ("master", slice(16, 19))):
+            d = np.abs(np.diff(trace[:, cols], axis=0))[both]
+            out[f"chatter_{name}_nm"] = {"rms": round(float(np.sqrt((d ** 2).mean())), 5) if d.size else 0.0,
+                                         "max": round(float(d.max()), 5) if d.size else 0.0}
+        sat = (np.abs(trace[:, 13:16]) >= torque_limit - 1e-6).any(axis=1)
+        out["saturated_fraction"] = round(float(sat[contact].mean()), 4)
+    return out

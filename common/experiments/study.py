@@ -84,6 +84,33 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
             if l0 is not None and l5 is not None:
                 extra_lag.append(l5 - l0)
     worst_ratio = max((max(r, 1 / r) for r in ratios), default=None)
+    n_ep0 = sum(len(s0["joints"][f"joint{j}"]["episodes"]) for j in (1, 2, 3))
+    n_ep5 = sum(len(s5["joints"][f"joint{j}"]["episodes"]) for j in (1, 2, 3))
+    te_verdict = "holds" if worst_ratio is not None and worst_ratio <= 1.5 and n_ep0 == n_ep5 else "does NOT hold"
+    c0s, c5s = s0.get("contacts", []), s5.get("contacts", [])
+    ddur = [(b["end_s"] - b["start_s"]) - (a["end_s"] - a["start_s"]) for a, b in zip(c0s, c5s)]
+    dur_verdict = "holds" if ddur and max(abs(x) for x in ddur) < 0.3 and len(c0s) == len(c5s) else "does NOT hold"
+    lines += ["", "## Contacts (the slave touching an obstacle)", "",
+              f"| contact | start ({d0:g} ms) | duration ({d0:g} ms) | start ({d5:g} ms) | duration ({d5:g} ms) |",
+              "| --- | --- | --- | --- | --- |"]
+    for k in range(max(len(c0s), len(c5s))):
+        a = c0s[k] if k < len(c0s) else None
+        b = c5s[k] if k < len(c5s) else None
+        lines.append(f"| {k + 1} | {_fmt(a and a['start_s'])} | {_fmt(a and a['end_s'] - a['start_s'])} | "
+                     f"{_fmt(b and b['start_s'])} | {_fmt(b and b['end_s'] - b['start_s'])} |")
+    q0, q5 = s0.get("contact_quality"), s5.get("contact_quality")
+    if q0 and q5:
+        lines += ["", "| contact quality | " + f"{d0:g} ms | {d5:g} ms |", "| --- | --- | --- |",
+                  f"| peak contact force (sponges), N | {q0['peak_force_n']:.2f} | {q5['peak_force_n']:.2f} |",
+                  f"| largest penetration, mm | {q0['max_penetration_mm']:.2f} | {q5['max_penetration_mm']:.2f} |",
+                  f"| chatter, slave torque change per tick in contact, rms / max, mN·m | "
+                  f"{1e3 * q0.get('chatter_slave_nm', {}).get('rms', 0):.2f} / {1e3 * q0.get('chatter_slave_nm', {}).get('max', 0):.1f} | "
+                  f"{1e3 * q5.get('chatter_slave_nm', {}).get('rms', 0):.2f} / {1e3 * q5.get('chatter_slave_nm', {}).get('max', 0):.1f} |",
+                  f"| chatter, master torque, rms / max, mN·m | "
+                  f"{1e3 * q0.get('chatter_master_nm', {}).get('rms', 0):.2f} / {1e3 * q0.get('chatter_master_nm', {}).get('max', 0):.1f} | "
+                  f"{1e3 * q5.get('chatter_master_nm', {}).get('rms', 0):.2f} / {1e3 * q5.get('chatter_master_nm', {}).get('max', 0):.1f} |",
+                  f"| contact ticks with the slave torque saturated | {100 * q0.get('saturated_fraction', 0):.1f} % | "
+                  f"{100 * q5.get('saturated_fraction', 0):.1f} % |"]
     lines += ["", "## The paper's claims (Section 5.1), checked", "",
               f"* *No torque is applied to the master while no obstacle is met* — {'holds' if free_zero else 'does NOT hold'}: "
               f"tau_h is exactly 0 at every tick of free motion at both delays." if free_zero else
@@ -94,9 +121,14 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
               f"another {d5 / 1000:g} s later. Counted from the slave's contact, the master's feedback starts "
               f"{_fmt(min(extra_lag) if extra_lag else None)}–{_fmt(max(extra_lag) if extra_lag else None)} s later than at "
               f"{d0:g} ms (the return delay is {d5 / 1000:g} s).",
-              f"* *The added delay has no obvious effect on t_e* — t_e at {d5:g} ms is within a factor "
-              f"{_fmt(worst_ratio)} of t_e at {d0:g} ms over {len(ratios)} episodes"
-              + (" (criterion: 1.5)." if worst_ratio is not None else "."),
+              f"* *The added delay has no obvious effect on t_e* — {te_verdict}: t_e at {d5:g} ms is within a factor "
+              f"{_fmt(worst_ratio)} of t_e at {d0:g} ms over {len(ratios)} paired episodes "
+              f"({n_ep0} episodes at {d0:g} ms, {n_ep5} at {d5:g} ms; criterion: the same episodes, each within 1.5).",
+              f"* *The delay does not change how long the contacts last* (implied by the claim on t_e) — {dur_verdict}: "
+              f"the contact durations differ by {_fmt(min(ddur) if ddur else None)} to {_fmt(max(ddur) if ddur else None)} s "
+              f"between the two delays (criterion: within 0.3 s). With a scripted operator this holds by construction (the "
+              f"script sets the durations); an operator who reacts to the feedback feels a contact a round trip later and "
+              f"leaves it later.",
               "* *The slave follows the master in free motion* — max |e_m| in free motion "
               + ", ".join(f"joint {j}: {_fmt(max(s0['joints'][f'joint{j}']['free']['max_abs_deg'] or 0, s5['joints'][f'joint{j}']['free']['max_abs_deg'] or 0))}°" for j in (1, 2, 3))
               + " (the paper reports about [2, 6, 6]°).", ""]
@@ -111,7 +143,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delays", default="0,500", help="two delays each way, ms")
     p.add_argument("--master-config", default="config/master.yaml")
     p.add_argument("--slave-config", default="config/slave.yaml")
+    p.add_argument("--compare-gravity", action="store_true",
+                   help="also run with control.gravity_compensation: always, and compare the feedback's direction")
     return p
+
+
+def feedback_direction(trace_csv: Path, eps_deg=(3.0, 7.0, 7.0), always: bool = False) -> list[float | None]:
+    """Per joint, of the ticks where eq 25's feedback is on (|e_m| past the threshold), the
+    fraction in which it pulls the master toward the slave (the same sign as e_m); with
+    ``always``, the feedback is tau_h minus the N̂(θm) applied at every tick."""
+    import numpy as np
+
+    from ..model.dynamics import OmniParameters, gravity3
+    d = np.loadtxt(trace_csv, delimiter=",", skiprows=1, ndmin=2)
+    e, tau = d[:, 7:10], d[:, 16:19].copy()
+    if always:
+        k = OmniParameters().k
+        n = np.array([gravity3(k, q2, q3) for q2, q3 in d[:, 2:4]])
+        tau -= n
+    out = []
+    for j in range(3):
+        on = np.abs(e[:, j]) >= np.radians(eps_deg[j])
+        on &= np.abs(tau[:, j]) > 1e-12
+        out.append(round(float((np.sign(tau[on, j]) == np.sign(e[on, j])).mean()), 3) if on.any() else None)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,6 +188,31 @@ def main(argv: list[str] | None = None) -> int:
             return rc
         dirs[d] = sub
     report = build_report(dirs, args.scenario, args.mode)
+    if args.compare_gravity:
+        import yaml
+
+        from ..settings.reader import load_yaml
+        cfg = load_yaml(args.master_config)
+        cfg.setdefault("control", {})["gravity_compensation"] = "always"
+        always_cfg = out / "master_gravity_always.yaml"
+        out.mkdir(parents=True, exist_ok=True)
+        always_cfg.write_text(yaml.safe_dump(cfg))
+        rows = ["", "## Gravity compensation at the master: as printed (thresholded) against always", "",
+                "`control.gravity_compensation: thresholded` is eq 25 as printed (N̂(θm) only inside the torque of a "
+                "joint past its threshold); `always` applies N̂(θm) at every tick and eq 25's remainder past the threshold. "
+                "Per joint: of the ticks with feedback, the fraction in which it pulls the master toward the slave "
+                "(restoring).", "",
+                "| delay | form | joint 1 | joint 2 | joint 3 |", "| --- | --- | --- | --- | --- |"]
+        for d in delays:
+            sub = out / f"delay_{int(d)}ms_gravity_always"
+            rc = _run(args.mode, args.scenario, d, sub, ["--master-config", str(always_cfg),
+                                                         "--slave-config", args.slave_config, "--no-figures"])
+            if rc != 0:
+                return rc
+            for form, path, always in (("thresholded", dirs[d], False), ("always", sub, True)):
+                fr = feedback_direction(path / "trace.csv", always=always)
+                rows.append(f"| {d:g} ms | {form} | " + " | ".join("–" if x is None else f"{100 * x:.0f} %" for x in fr) + " |")
+        report += "\n".join(rows) + "\n"
     (out / "report.md").write_text(report)
     print(f"wrote {out / 'report.md'}", file=sys.stderr)
     return 0

@@ -30,7 +30,7 @@ from ..settings.network import read_net
 from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
-from .metrics import summarize
+from .metrics import contact_quality, summarize
 from .trace import TRACE_COLUMNS
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
@@ -116,6 +116,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         "rate_hz": rate, "ticks": n, "duration_s": scenario.duration_s,
         "wall_s": round(wall, 3), "speed_x_realtime": round(scenario.duration_s / wall, 2) if wall > 0 else None,
         "faults": master.fault_log + slave.fault_log, "startup_s": scenario.startup_s,
+        "contact_quality": contact_quality(rec, scenario.obstacles, max(slave_cfg.simulated.torque_limit)),
         "master_stale": mcore.stale, "slave_stale": score.stale, "physics_step": sdev.kernel,
         "wire": {"master_tx": mc.tx, "master_rx_accepted": mc.rx_accepted, "master_rx_rejected": mc.rx_rejected,
                  "slave_tx": sc.tx, "slave_rx_accepted": sc.rx_accepted, "slave_rx_rejected": sc.rx_rejected,

@@ -22,7 +22,8 @@ from .side import SideConfig
 def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
     model = cfg.model.build()  # the controller's model: the paper's, without the plant's error
     if cfg.role == "master":
-        return MasterCore(model, cfg.gains, cfg.thresholds, cfg.estimator_bandwidth_hz)
+        return MasterCore(model, cfg.gains, cfg.thresholds, cfg.estimator_bandwidth_hz,
+                          gravity_compensation=cfg.gravity_compensation)
     return SlaveCore(model, cfg.gains, cfg.estimator_bandwidth_hz, cfg.hold_damping)
 
 
@@ -35,8 +36,15 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
     me = scenario.model_error if scenario is not None else None
     plant = cfg.model.build(me.k_scale if me is not None else None)
     if cfg.role == "master":
-        env = (Operator(scenario.motion, scenario.hand, plant.params, resample_s=1.0 / cfg.rate_hz,
-                        duration_s=scenario.duration_s) if scenario is not None else None)
+        if scenario is None:
+            env = None
+        elif scenario.operator_model == "reactive":
+            from ..hal.sim.operator import reactive_from
+            env = reactive_from(scenario.motion, scenario.hand, plant.params, scenario.reactive,
+                                1.0 / cfg.rate_hz, scenario.duration_s)
+        else:
+            env = Operator(scenario.motion, scenario.hand, plant.params, resample_s=1.0 / cfg.rate_hz,
+                           duration_s=scenario.duration_s)
         q0 = scenario.motion.start_position if scenario is not None else (0.0, 0.3, 0.3)
     else:
         env = Obstacles(scenario.obstacles) if scenario is not None else None

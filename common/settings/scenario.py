@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..hal.sim.environment import HandImpedance, JointWall, Sponge
+from ..hal.sim.operator import ReactiveSettings
 from ..hal.sim.motion import ReferenceMotion, Sine
 from .reader import Section, load_yaml
 
@@ -35,6 +36,8 @@ class Scenario:
     model_error: ModelError
     slave_start: tuple[float, float, float]
     startup_s: float
+    operator_model: str = "scripted"
+    reactive: ReactiveSettings = ReactiveSettings()
 
 
 def _deg(v: tuple[float, ...]) -> tuple[float, ...]:
@@ -78,6 +81,16 @@ def load_scenario(path: str | Path) -> Scenario:
         gravity_support=hand_sec.number("gravity_support", 1.0, nonneg=True, maximum=2.0),
     )
     hand_sec.done()
+    model = op.string("model", "scripted", choices=("scripted", "reactive"))
+    rs = op.section("reactive")
+    d = ReactiveSettings()
+    reactive = ReactiveSettings(
+        reaction_s=rs.number("reaction_s", d.reaction_s, nonneg=True, maximum=2.0),
+        hold_level=rs.number("hold_level", d.hold_level, positive=True, maximum=1.0),
+        withdraw_level=rs.number("withdraw_level", d.withdraw_level, positive=True, maximum=1.0),
+        hold_s=rs.number("hold_s", d.hold_s, nonneg=True, maximum=30.0),
+        adapt_s=rs.number("adapt_s", d.adapt_s, nonneg=True, maximum=10.0))
+    rs.done()
     op.done()
     motion = ReferenceMotion(waypoints, sines)
 
@@ -118,4 +131,4 @@ def load_scenario(path: str | Path) -> Scenario:
     top.done()
     return Scenario(name=name, path=str(path), duration_s=duration, delay_ms=delay, motion=motion,
                     hand=hand, obstacles=tuple(obstacles), model_error=model_error,
-                    slave_start=slave_start, startup_s=startup)  # type: ignore[arg-type]
+                    slave_start=slave_start, startup_s=startup, operator_model=model, reactive=reactive)  # type: ignore[arg-type]

@@ -54,6 +54,7 @@ class SideConfig:
     thresholds: Thresholds = field(default_factory=lambda: Thresholds.degrees(3, 7, 7))
     estimator_bandwidth_hz: float = 20.0
     hold_damping: tuple[float, float, float] = (0.01, 0.01, 0.005)
+    gravity_compensation: str = "thresholded"   # master: thresholded (eq 25 as printed) | always
     model: ModelSettings = field(default_factory=ModelSettings)
     backend: str = "simulated"
     simulated: SimDeviceSettings = field(default_factory=SimDeviceSettings)
@@ -100,9 +101,11 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     ctl = top.section("control")
     kp = ctl.vector("kp", default=[400.0, 400.0, 400.0], positive=True)
     kd = ctl.vector("kd", default=[40.0, 40.0, 40.0], positive=True)
+    gravity = "thresholded"
     if role == "master":
         thr = ctl.vector("threshold_deg", default=[3.0, 7.0, 7.0], nonneg=True, maximum=45.0)
         thresholds = Thresholds.degrees(*thr)
+        gravity = ctl.string("gravity_compensation", "thresholded", choices=("thresholded", "always"))
     else:
         thresholds = Thresholds.degrees(3, 7, 7)
     hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True, maximum=0.5)
@@ -138,5 +141,6 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     extra = {name: top.section(name) for name in extra_sections}  # handed back raw, checked by their reader
     top.done()
     return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,
-                      estimator_bandwidth_hz=bw, hold_damping=hold, model=model, backend=backend,
+                      estimator_bandwidth_hz=bw, hold_damping=hold, gravity_compensation=gravity,
+                      model=model, backend=backend,
                       simulated=sim_s, openhaptics=oh_s, extra=extra)

@@ -6,6 +6,8 @@
 #   joint 2: a shelf above the upper arm, hit at about 14-15, 17-18 and 27-30 s
 #   joint 3: a stop in front of the lower arm, hit at about 25-30 s
 name: paper
+# the operator reacts to what it feels (operator.model: reactive); paper_scripted.yaml is the
+# same scenario with the scripted operator (the waypoints whatever is felt)
 duration_s: 45
 delay_ms: 0
 startup_s: 1.0
@@ -44,6 +46,13 @@ operator:
     - {joint: 1, amplitude_deg: 2, period_s: 3.0, start_s: 2.0}
     - {joint: 2, amplitude_deg: 2, period_s: 2.5, start_s: 2.0}
     - {joint: 3, amplitude_deg: 2, period_s: 2.0, start_s: 2.0}
+  model: reactive                   # feels the feedback and reacts (docs/operator.md); scripted: follows the waypoints
+  reactive:
+    reaction_s: 0.15                # s, reaction to a force cue
+    hold_level: 0.02                # N*m felt: stop advancing
+    withdraw_level: 0.02            # N*m felt for hold_s: withdraw to the next waypoint leading away
+    hold_s: 0.8                     # s
+    adapt_s: 0.4                    # s, the weight support's adaptation to what the device carries
   hand:
     stiffness: [4.0, 4.0, 4.0]      # N*m/rad
     damping: [0.06, 0.06, 0.04]     # N*m*s/rad

@@ -159,6 +159,8 @@ class Operator:
 
     in_contact = False
     contact_mask = 0
+    reactive = False
+    """A scripted operator feels nothing it acts on (``operator.ReactiveOperator`` does)."""
 
     def __init__(self, motion: ReferenceMotion, hand: HandImpedance, plant_params: OmniParameters,
                  resample_s: float = 1.0 / 1600.0, duration_s: float | None = None) -> None:

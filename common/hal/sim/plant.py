@@ -48,7 +48,7 @@ def _compiled_params(dev: "SimulatedOmni") -> bytes | None:
     env = dev.environment
     if _plant is None:
         return None
-    if not (env is None or type(env) is Obstacles or type(env) is Operator):
+    if not (env is None or type(env) is Obstacles or isinstance(env, Operator)):
         return None  # another environment: only the Python step knows how to call it
     L = _plant.LAYOUT
     items = env.items if type(env) is Obstacles else ()
@@ -134,7 +134,8 @@ class SimulatedOmni(Device):
         self.t_origin = float(t0)
         """The environment's clock runs from here (a scenario's time zero)."""
         self.substeps = int(substeps)
-        self._hand = environment if type(environment) is Operator else None
+        self._hand = environment if isinstance(environment, Operator) else None
+        self._feel = self._hand.feel if self._hand is not None and self._hand.reactive else None
         self._compiled = _compiled_params(self)
         self.kernel = "compiled" if self._compiled is not None else "python"
         """Which physics step runs: the C one of common/_plant.c when it was built, else Python."""
@@ -266,6 +267,8 @@ class SimulatedOmni(Device):
         clipped, status = self.saturate(tau)
         self._tau = clipped
         self.applied = clipped
+        if self._feel is not None and now >= self.t_origin:
+            self._feel(clipped, now - self.t_origin)  # the hand feels what the device applies
         return status
 
     def true_position(self) -> Vec3:

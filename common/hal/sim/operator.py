@@ -1,0 +1,155 @@
+"""An operator who reacts to what they feel (``operator.model: reactive``; docs/operator.md).
+
+The scripted operator (``environment.Operator``) drags the master along its waypoints
+whatever it feels, so contact durations are set by the script.  This one has the same
+hand (an impedance around an intended position) but a will of its own:
+
+* it perceives the torque the master applies to its hand after a reaction time
+  (``reaction_s``, 0.15 s);
+* it pushes toward the next waypoint while what it feels is small; when the felt torque
+  passes ``hold_level`` it stops advancing (its intended position stays where it is);
+  if the resistance stays over ``withdraw_level`` for ``hold_s`` it withdraws: it skips the
+  rest of that approach and goes on from the next waypoint that leads away (its script
+  clock jumps there, and the way out starts from where its hand meant to be, joining the
+  plan over 0.6 s), and re-arms once the felt torque has fallen below ``hold_level``;
+* it carries the stylus's weight only where the device does not: on a joint where the
+  master commands torque (eq 25's N̂(θm) carries the weight there) the hand's weight
+  support fades out with a time constant ``adapt_s``, and back in when the torque stops.
+
+So a contact that is felt later is left later: with 500 ms each way the operator feels the
+slave's contact a round trip later and keeps pushing that much longer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Sequence
+
+from ...model.dynamics import gravity3
+from .environment import Operator
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class ReactiveSettings:
+    reaction_s: float = 0.15       # s: voluntary reaction to a force cue
+    hold_level: float = 0.02       # N*m: felt torque that stops the approach
+    withdraw_level: float = 0.02   # N*m: felt torque that, held for hold_s, makes the operator withdraw
+    hold_s: float = 0.8            # s: how long a resistance is pushed against before withdrawing
+    adapt_s: float = 0.4           # s: time constant of the weight support's adaptation
+
+
+PUSH, HOLD, WITHDRAWN = "push", "hold", "withdrawn"
+BLEND_S = 0.6  # s over which a withdrawal's start joins the plan's way out
+
+
+class ReactiveOperator(Operator):
+    reactive = True
+
+    def __init__(self, *args, settings: ReactiveSettings = ReactiveSettings(), **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.settings = settings
+        self._spec = None  # the per-joint weight support: the Python arithmetic
+        self.s = 0.0                      # the script's clock: where in its plan the operator is
+        self._t_last: float | None = None
+        self.state = PUSH
+        self._t_resist = 0.0
+        self._felt: deque[tuple[float, Vec3]] = deque()
+        self.perceived: Vec3 = (0.0, 0.0, 0.0)
+        self.support: list[float] = [1.0, 1.0, 1.0]  # fraction of its weight share the hand carries
+        self.withdrawals: list[float] = []
+        self._offset: Vec3 = (0.0, 0.0, 0.0)
+        self._t_jump = -math.inf
+        self._times = list(self.motion._t)
+
+    # -- what the hand feels (the device's torque on it), once per control tick ----------
+    def feel(self, tau: Vec3, t: float) -> None:
+        st = self.settings
+        self._felt.append((t, tau))
+        while self._felt and self._felt[0][0] <= t - st.reaction_s:
+            self.perceived = self._felt.popleft()[1]
+        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
+        self._t_last = t
+        level = max(abs(self.perceived[0]), abs(self.perceived[1]), abs(self.perceived[2]))
+        if self.state == PUSH:
+            if level > st.hold_level:
+                self.state, self._t_resist = HOLD, t
+            else:
+                self.s += dt
+        elif self.state == HOLD:
+            if level <= st.hold_level:
+                self.state = PUSH
+            elif level > st.withdraw_level and t - self._t_resist >= st.hold_s:
+                self._withdraw(t)
+        else:  # WITHDRAWN: going away; re-armed once the resistance is gone
+            self.s += dt
+            if level <= st.hold_level:
+                self.state = PUSH
+        # the weight: carried by the device where it commands torque (eq 25 includes N̂)
+        a = dt / st.adapt_s if st.adapt_s > 0 else 1.0
+        for i in range(3):
+            target = 0.0 if abs(tau[i]) > 0.0 else 1.0
+            self.support[i] += (target - self.support[i]) * min(1.0, a)
+
+    def _withdraw(self, t: float) -> None:
+        """Skip the rest of the approach: to the next waypoint after which the plan moves."""
+        times, qs = self._times, self.motion._q
+        k = next((i for i, tk in enumerate(times) if tk > self.s), len(times) - 1)
+        # the waypoint that ends the current hold (or approach) segment
+        while k + 1 < len(times) and qs[k + 1] == qs[k]:
+            k += 1
+        old = self._intended(self.s)
+        self.s = max(self.s, times[k])
+        new = self._intended(self.s)
+        # the plan's way out starts from where the hand meant to be: the difference fades over
+        # BLEND_S, so the intended position never jumps (a person does not teleport the stylus)
+        self._offset = (old[0] - new[0], old[1] - new[1], old[2] - new[2])
+        self._t_jump = t
+        self.state = WITHDRAWN
+        self.withdrawals.append(t)
+
+    def _intended(self, s: float) -> Vec3:
+        q, _, _ = self.motion.evaluate(s)
+        return (q[0], q[1], q[2])
+
+    # -- the hand's torque on the device -------------------------------------------------
+    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+        if 0.0 <= t - self._t_ref < self.resample_s - 1e-12:
+            return self._held
+        self._t_ref = t
+        s = self.s
+        i = int(s / self.resample_s + 1e-9)
+        tab = self._table
+        if tab is not None and 0 <= i < self._samples:
+            j = 6 * i
+            r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
+            ds = s - i * self.resample_s
+        else:
+            (r1, r2, r3), (rd1, rd2, rd3), _ = self.motion.evaluate(s)
+            ds = 0.0
+        if self.state == HOLD:
+            rd1 = rd2 = rd3 = 0.0  # the intended position stays: no feed-forward velocity
+        w_off = 1.0 - (t - self._t_jump) / BLEND_S
+        if w_off > 0.0:
+            o = self._offset
+            r1, r2, r3 = r1 + w_off * o[0], r2 + w_off * o[1], r3 + w_off * o[2]
+        K1, K2, K3, B1, B2, B3, sup = self._consts[:7]
+        _, g2, g3 = gravity3(self._k, q[1], q[2])
+        w = self.support
+        self._held = (K1 * (r1 + rd1 * ds - q[0]) + B1 * (rd1 - qd[0]),
+                      K2 * (r2 + rd2 * ds - q[1]) + B2 * (rd2 - qd[1]) + sup * w[1] * g2,
+                      K3 * (r3 + rd3 * ds - q[2]) + B3 * (rd3 - qd[2]) + sup * w[2] * g3)
+        return self._held
+
+
+def reactive_from(motion, hand, plant_params, settings: ReactiveSettings, resample_s: float,
+                  duration_s: float | None) -> ReactiveOperator:
+    # the script may run past the scenario's end when withdrawals skip ahead: table its whole span
+    span = max(duration_s or 0.0, motion._t[-1]) + 1.0
+    op = ReactiveOperator(motion, hand, plant_params, resample_s=resample_s, duration_s=span, settings=settings)
+    if not math.isfinite(op.s):
+        raise ValueError("bad reactive operator")
+    return op
