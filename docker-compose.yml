@@ -12,6 +12,9 @@
 # (e.g. 950000) and CPU_RT_RUNTIME (a duration, e.g. 400ms of each second) per container.  Left at 0ms, the
 # budget is not asked for and the loops run as ordinary processes (they log it).
 # docs/performance.md has the missed ticks with and without it.
+# The watchdog (LINK_TIMEOUT_MS) defaults to 100 ms here, not the daemons' 25 ms: without a
+# real-time budget a container's loop stalls for up to 60 ms now and then (measured), and a
+# stall of the peer is silence for the watchdog.  With the budget, 25 ms holds.
 x-daemon: &daemon
   build: .
   image: omni-teleop:latest
@@ -28,7 +31,7 @@ services:
     <<: *daemon
     command: ["teleop-slave", "--config", "config/slave.yaml", "--scenario", "${SCENARIO:-config/scenarios/paper.yaml}",
               "--listen", "0.0.0.0:47002", "--peer", "master:47001", "--delay-ms", "${DELAY_MS:-0}",
-              "--link-timeout-ms", "${LINK_TIMEOUT_MS:-25}",
+              "--link-timeout-ms", "${LINK_TIMEOUT_MS:-100}",
               "--duration", "${DURATION_S:-50}", "--record", "/out/slave.csv", "--summary-json", "/out/slave.json",
               "--status-file", "/out/slave.status.json", "--insecure"]
     healthcheck:
@@ -42,7 +45,7 @@ services:
     <<: *daemon
     command: ["teleop-master", "--config", "config/master.yaml", "--scenario", "${SCENARIO:-config/scenarios/paper.yaml}",
               "--listen", "0.0.0.0:47001", "--peer", "slave:47002", "--delay-ms", "${DELAY_MS:-0}",
-              "--link-timeout-ms", "${LINK_TIMEOUT_MS:-25}",
+              "--link-timeout-ms", "${LINK_TIMEOUT_MS:-100}",
               "--duration", "${DURATION_S:-50}", "--record", "/out/master.csv", "--summary-json", "/out/master.json",
               "--status-file", "/out/master.status.json", "--insecure"]
     healthcheck:

@@ -29,6 +29,13 @@ SHORT = "tests/scenarios/contact_short.yaml"
 RUNS: dict[str, list[list[str]]] = {}  # program -> the argument lists run by this module
 
 
+def free_tcp_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def script(name: str) -> list[str]:
     exe = BIN / name
     assert exe.exists(), f"console script {name} is not installed in {BIN}"
@@ -122,7 +129,7 @@ def test_the_daemons_run_with_every_flag_and_every_key(files):
     s = popen("teleop-slave", ["--config", str(f["slave"]), "--listen", f"127.0.0.1:{sport}",
                                "--peer", f"127.0.0.1:{mport}", "--record", str(tmp / "slave.csv"),
                                "--summary-json", str(tmp / "slave.json"), "--status-file", str(tmp / "slave.status"),
-                               *common], tmp / "slave.log")
+                               "--foxglove-port", str(free_tcp_port()), *common], tmp / "slave.log")
     m = popen("teleop-master", ["--config", str(f["master"]), "--listen", f"127.0.0.1:{mport}",
                                 "--peer", f"127.0.0.1:{sport}", "--record", str(tmp / "master.csv"),
                                 "--summary-json", str(tmp / "master.json"), "--status-file", str(tmp / "master.status"),
@@ -173,10 +180,12 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
         (tmp_path / f"{m}.yaml").write_text(yaml.safe_dump(cfg))
     cfgs = ["--master-config", str(tmp_path / "master.yaml"), "--slave-config", str(tmp_path / "slave.yaml")]
     r = run("teleop-experiment", ["--scenario", str(f["scenario"]), "--delay-ms", "100", "--mode", "virtual",
-                                  "--out", str(tmp_path / "v"), "--quiet", "--no-figures", *cfgs])
+                                  "--out", str(tmp_path / "v"), "--quiet", "--no-figures",
+                                  "--record", str(tmp_path / "v.mcap"), *cfgs])
     assert r.returncode == 0, r.stderr
     sv = json.loads((tmp_path / "v" / "summary.json").read_text())
     assert sv["delay_ms_each_way"] == 100 and not (tmp_path / "v" / "joint1.png").exists()
+    assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
     r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
                                   "--out", str(tmp_path / "rt"), *cfgs], timeout=90)

@@ -35,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--ports", default="47001,47002", help="realtime mode: master,slave UDP ports on loopback")
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
+    p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "
+                                    "(ROS 2 messages, docs/recording.md)")
     return p
 
 
@@ -62,12 +64,17 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         log.info("virtual run of %s, delay %.0f ms each way", scenario.name,
                  scenario.delay_ms if args.delay_ms is None else args.delay_ms)
-        res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty())
+        if args.record is not None and not args.record.endswith((".csv", ".mcap")):
+            raise ConfigError("command line", "--record", f"must end in .csv or .mcap, got {args.record!r}")
+        res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty(),
+                          extra=bool(args.record and args.record.endswith(".mcap")))
     except ConfigError as exc:
         print(f"teleop-experiment: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     write_trace(out / "trace.csv", res.trace)
     write_summary(out / "summary.json", res.summary)
+    if args.record:
+        record(Path(args.record), res, scenario, mcfg)
     if not args.no_figures:
         from .plot import plot_dir
         plot_dir(out)
@@ -76,6 +83,19 @@ def main(argv: list[str] | None = None) -> int:
     log.info("%d ticks in %.2f s wall (%.1fx real time); wrote %s", res.summary["ticks"], res.wall_s,
              res.summary["speed_x_realtime"] or 0.0, out)
     return 0
+
+
+def record(path: Path, res, scenario, mcfg) -> None:
+    if path.suffix == ".csv":
+        write_trace(path, res.trace)
+    else:
+        from .trace import write_mcap
+        n = write_mcap(path, res.trace, res.extra, mcfg.thresholds.eps,
+                       {"run": {"scenario": scenario.name, "scenario_file": scenario.path, "mode": "virtual",
+                                "delay_ms_each_way": res.summary["delay_ms_each_way"], "rate_hz": mcfg.rate_hz,
+                                "clock": "run time from 0"},
+                        "summary": {k: v for k, v in res.summary.items() if k not in ("wall_s", "speed_x_realtime")}})
+        log.info("wrote %s (%d messages)", path, n)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""``teleop-plot DIR``: draw joint1.png .. joint3.png from DIR/trace.csv (layout of the paper's Figs 6-11).
+"""``teleop-plot DIR | RUN.mcap``: draw joint1.png .. joint3.png from DIR/trace.csv, or from an
+MCAP recording (next to it), in the layout of the paper's Figs 6-11.
 
 Top: master and slave positions; middle: the master-side error e_m with the
 +-epsilon band; bottom: tau_s and tau_h.  Slave contact intervals are shaded.
@@ -23,14 +24,41 @@ def load_trace(path: Path) -> dict[str, np.ndarray]:
     return {name: data[:, i] for i, name in enumerate(header)}
 
 
-def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "") -> list[Path]:
+def load_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The trace columns the figures use, from an MCAP of this project (master and slave
+    topics: the master's ticks, each paired with the slave message nearest in time)."""
+    from ..runtime.mcap_trace import read_trace
+    from mcap.reader import make_reader
+    d = read_trace(path)
+    if "master" not in d or "slave" not in d:
+        raise ValueError(f"{path}: needs both /master/* and /slave/* topics (a run of teleop-experiment)")
+    m, s = d["master"], d["slave"]
+    j = np.clip(np.searchsorted(s["js_t"], m["js_t"]), 0, len(s["js_t"]) - 1)
+    tr = {"t": m["js_t"] - m["js_t"][0]}
+    for i in range(3):
+        tr[f"q_m{i + 1}"], tr[f"q_s{i + 1}"] = m["q"][:, i], s["q"][j, i]
+        tr[f"e_m{i + 1}"], tr[f"tau_h{i + 1}"], tr[f"tau_s{i + 1}"] = m["error"][:, i], m["effort"][:, i], s["effort"][j, i]
+    tr["contact"] = (s["contact_mask"][j] > 0).astype(float)
+    summary: dict = {}
+    with open(path, "rb") as f:
+        for md in make_reader(f).iter_metadata():
+            if md.name == "summary":
+                summary = {k: json.loads(v) if v[:1] in "[{0123456789-tfn\"" else v for k, v in md.metadata.items()}
+    return tr, summary
+
+
+def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
+             source: Path | None = None) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr = load_trace(out / "trace.csv")
-    summary_path = out / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    if source is not None and source.suffix == ".mcap":
+        tr, summary = load_mcap(source)
+    else:
+        tr = load_trace(out / "trace.csv")
+        summary_path = out / "summary.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     if thresholds_deg is None:
         joints = summary.get("joints", {})
         thresholds_deg = tuple(joints.get(f"joint{j}", {}).get("threshold_deg", d)
@@ -78,9 +106,20 @@ def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="teleop-plot", description=__doc__.splitlines()[0])
-    p.add_argument("dir", help="experiment directory holding trace.csv (and summary.json)")
+    p.add_argument("dir", help="experiment directory holding trace.csv (and summary.json), or a RUN.mcap")
     args = p.parse_args(argv)
     out = Path(args.dir)
+    if out.suffix == ".mcap":
+        if not out.is_file():
+            print(f"teleop-plot: {out}: file not found", file=sys.stderr)
+            return 2
+        try:
+            for path in plot_dir(out.parent, source=out):
+                print(path)
+        except ValueError as exc:
+            print(f"teleop-plot: {exc}", file=sys.stderr)
+            return 2
+        return 0
     if not (out / "trace.csv").exists():
         print(f"teleop-plot: {out / 'trace.csv'}: file not found", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ merit as virtual mode plus both daemons' own summaries.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,13 +45,22 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
                "--summary-json", str(out / f"{role}.json")] + common
         procs[role] = subprocess.Popen(cmd, stdout=logs[role], stderr=subprocess.STDOUT)
     t0 = time.monotonic()
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=round(duration), unit="s", desc="realtime (both daemons)", file=sys.stderr,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]",
+                   ncols=shutil.get_terminal_size().columns, nrows=shutil.get_terminal_size().lines)
+    next_line = t0 + 10.0
     try:
         while any(p.poll() is None for p in procs.values()):
             el = time.monotonic() - t0
-            if not args.quiet and sys.stderr.isatty():
-                frac = min(1.0, el / duration)
-                sys.stderr.write(f"\r[{'#' * int(frac * 30):<30}] {el:5.1f}/{duration:.0f} s")
-                sys.stderr.flush()
+            if bar is not None:
+                bar.n = min(duration, round(el, 1))
+                bar.refresh()
+            elif not args.quiet and time.monotonic() >= next_line:  # a pipe: a plain line every 10 s
+                print(f"teleop-experiment: realtime run {el:.0f}/{duration:.0f} s", file=sys.stderr, flush=True)
+                next_line += 10.0
             if el > duration + 30:
                 for p in procs.values():
                     p.send_signal(signal.SIGTERM)
@@ -63,8 +73,8 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
     finally:
         for f in logs.values():
             f.close()
-    if not args.quiet and sys.stderr.isatty():
-        sys.stderr.write("\n")
+    if bar is not None:
+        bar.close()
     codes = {r: p.returncode for r, p in procs.items()}
     if any(codes.values()):
         for role, code in codes.items():
@@ -72,7 +82,17 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
                 tail = (out / f"{role}.log").read_text().strip().splitlines()[-1:] or [""]
                 print(f"teleop-experiment: the {role} daemon exited with {code}: {tail[0]}", file=sys.stderr)
         return 1
-    report(out, scenario, mcfg, delay, figures=not args.no_figures)
+    summary = report(out, scenario, mcfg, delay, figures=not args.no_figures)
+    rec = getattr(args, "record", None)
+    if rec:
+        from .trace import mcap_from_daemons
+        if rec.endswith(".csv"):
+            write_trace(Path(rec), merge_traces(out / "master.csv", out / "slave.csv"))
+        else:
+            mcap_from_daemons(Path(rec), out / "master.csv", out / "slave.csv", mcfg.thresholds.eps,
+                              {"run": {"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay,
+                                       "clock": "CLOCK_MONOTONIC of this host"},
+                               "summary": {k: v for k, v in summary.items() if k != "daemons"}})
     print(f"wrote {out / 'trace.csv'} and {out / 'summary.json'}", file=sys.stderr)
     return 0
 

@@ -58,3 +58,36 @@ def merge_traces(master_csv: Path, slave_csv: Path) -> np.ndarray:
         "contact_mask": s["contact_mask"][j],
     }
     return np.column_stack([cols[c] for c in TRACE_COLUMNS])
+
+
+def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, metadata: dict) -> int:
+    """A merged run (virtual mode) as MCAP: both devices' JointState and SideStatus per tick."""
+    from ..runtime.mcap_trace import McapSink
+    with open(path, "wb") as f:
+        sink = McapSink(f, ("master", "slave"), metadata=metadata)
+        for r, x in zip(trace, extra):
+            t = float(r[0])
+            link_m = r[20] > 0.5
+            sink.add("master", t, r[1:4], x[0:3], r[16:19], r[7:10], thresholds, int(x[6]), link_m, 0, 0)
+            sink.add("slave", t, r[4:7], x[3:6], r[13:16], r[10:13], (0.0, 0.0, 0.0), int(x[7]), x[8] > 0.5,
+                     int(x[9]), int(r[21]))
+        sink.close()
+        return sink.messages
+
+
+def mcap_from_daemons(path: Path, master_csv: Path, slave_csv: Path, thresholds, metadata: dict) -> int:
+    """The two daemons' CSV traces (realtime mode) as one MCAP, each on its own clock."""
+    from ..runtime.mcap_trace import McapSink, add_side_row
+    n = 0
+    with open(path, "wb") as f:
+        sink = McapSink(f, ("master", "slave"), metadata=metadata)
+        for role, csv in (("master", master_csv), ("slave", slave_csv)):
+            cols = read_csv(csv)
+            names = list(cols)
+            data = np.column_stack([cols[c] for c in names])
+            thr = thresholds if role == "master" else (0.0, 0.0, 0.0)
+            for row in data:
+                add_side_row(sink, role, names, tuple(row), thr)
+        sink.close()
+        n = sink.messages
+    return n

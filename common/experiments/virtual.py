@@ -16,6 +16,7 @@ script at t = 0.
 from __future__ import annotations
 
 import logging
+import shutil
 import struct
 import sys
 import time
@@ -42,6 +43,10 @@ class RunResult:
     trace: np.ndarray
     summary: dict
     wall_s: float
+    extra: np.ndarray | None = None
+
+
+EXTRA_COLUMNS = ("qd_m1", "qd_m2", "qd_m3", "qd_s1", "qd_s2", "qd_s3", "mode_m", "mode_s", "link_s", "faults_s")
 
 
 def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
@@ -52,7 +57,9 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
 
 
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
-                delay_ms: float | None = None, progress: bool = False) -> RunResult:
+                delay_ms: float | None = None, progress: bool = False, extra: bool = False) -> RunResult:
+    """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
+    (``RunResult.extra``, ``EXTRA_COLUMNS``)."""
     if master_cfg.rate_hz != slave_cfg.rate_hz:
         raise ConfigError(slave_cfg.path, "rate_hz",
                           f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
@@ -77,8 +84,17 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
 
     rows = bytearray()
     pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
+    xrows = bytearray() if extra else None
+    xpack = struct.Struct("%dd" % len(EXTRA_COLUMNS)).pack
     wall0 = time.perf_counter()
-    next_report = wall0 + 1.0
+    bar = None
+    if progress:  # on a terminal only (the caller decides): simulated seconds, with the rate
+        from tqdm import tqdm
+        bar = tqdm(total=round(n * dt, 3), unit="s", unit_scale=False, desc=f"virtual {scenario.name}",
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]",
+                   file=sys.stderr, leave=True,
+                   ncols=shutil.get_terminal_size().columns,  # (an unsized terminal says 0: then 80 x 24)
+                   nrows=shutil.get_terminal_size().lines)
     # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
     m_tick, m_recv, s_tick, s_recv = master.tick, master.receive_datagram, slave.tick, slave.receive_datagram
     m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive
@@ -98,14 +114,14 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         ta, th = sdev.applied, mdev.applied
         mask = sdev.contact_mask
         rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask)
-        if progress and (i & 1023) == 0:
-            now = time.perf_counter()
-            if now >= next_report:
-                next_report = now + 1.0
-                _progress(i, n)
-    if progress:
-        _progress(n, n)
-        sys.stderr.write("\n")
+        if xrows is not None:
+            xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
+        if bar is not None and (i & 4095) == 0 and i:
+            bar.update(4096 * dt)
+    if bar is not None:
+        bar.n = round(n * dt, 3)
+        bar.refresh()
+        bar.close()
     wall = time.perf_counter() - wall0
     rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS)).copy()
     summary = summarize(rec[:, 0], rec[:, 7:10], rec[:, 16:19], rec[:, 19],
@@ -124,12 +140,5 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     })
     for dev in (mdev, sdev):
         dev.shutdown()
-    return RunResult(rec, summary, wall)
-
-
-def _progress(i: int, n: int) -> None:
-    width = 30
-    frac = i / n if n else 1.0
-    bar = "#" * int(frac * width)
-    sys.stderr.write(f"\r[{bar:<{width}}] {frac * 100:5.1f}%  tick {i}/{n}")
-    sys.stderr.flush()
+    ext = np.frombuffer(xrows, dtype=float).reshape(-1, len(EXTRA_COLUMNS)).copy() if xrows is not None else None
+    return RunResult(rec, summary, wall, ext)

@@ -44,10 +44,20 @@ class Daemon:
         side.observe_delay = self.telemetry.delay
         self.delay_line = net.faults.delay_line()
         self.recorder = None
-        if run.record:
+        if run.record or run.foxglove_port:
+            spec = {"kind": "mcap" if (run.record or "").endswith(".mcap") else "csv", "role": self.name,
+                    "columns": list(side.COLUMNS),
+                    "thresholds": list(cfg.thresholds.eps) if self.name == "master" else [0.0, 0.0, 0.0],
+                    "metadata": {"run": {"role": self.name, "config": cfg.path, "rate_hz": cfg.rate_hz,
+                                         "listen": f"{net.listen[0]}:{net.listen[1]}",
+                                         "peer": f"{net.peer[0]}:{net.peer[1]}",
+                                         "injected": net.faults.as_dict(), "clock": "CLOCK_MONOTONIC"}}}
+            if run.foxglove_port:  # the live view, served by the writer process, off the loop
+                spec["foxglove_port"] = run.foxglove_port
+                spec["no_file"] = run.record is None
             try:
                 self.recorder = TraceRecorder(run.record, ("t",) + side.COLUMNS + ("link_ok",),
-                                              ("%.6f",) + side.FORMATS + ("%d",))
+                                              ("%.6f",) + side.FORMATS + ("%d",), spec=spec)
             except OSError as exc:
                 raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
         self.sock: socket.socket | None = None

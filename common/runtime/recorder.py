@@ -22,6 +22,7 @@ loop instead, the slower way.
 from __future__ import annotations
 
 import fcntl
+import json
 import logging
 import os
 import signal
@@ -46,20 +47,96 @@ def format_rows(fmt: str, row_struct: struct.Struct, data: bytes | bytearray | m
     return "".join(out)
 
 
+class CsvSink:
+    """Rows as CSV text (the default trace)."""
+
+    def __init__(self, f, fmt: str, row: struct.Struct) -> None:
+        self.f, self.fmt, self.row = f, fmt, row
+
+    def write(self, data: bytes) -> None:
+        self.f.write(format_rows(self.fmt, self.row, data))
+        self.f.flush()  # into the kernel: a crash of this process loses nothing written
+
+    def close(self) -> None:
+        self.f.flush()
+
+
+class McapRowSink:
+    """Rows as MCAP messages (``--record x.mcap``): JointState and SideStatus per row."""
+
+    def __init__(self, f, spec: dict, row: struct.Struct) -> None:
+        from .mcap_trace import McapSink
+        self.sink = McapSink(f, (spec["role"],), metadata=spec.get("metadata"))
+        self.spec, self.row = spec, row
+        self.columns = ["t"] + list(spec["columns"]) + ["link_ok"]
+
+    def write(self, data: bytes) -> None:
+        from .mcap_trace import add_side_row
+        role, cols, thr = self.spec["role"], self.columns, self.spec.get("thresholds", (0.0, 0.0, 0.0))
+        for r in self.row.iter_unpack(data):
+            add_side_row(self.sink, role, cols, r, thr)
+        self.sink.stream.flush()
+
+    def close(self) -> None:
+        self.sink.close()
+
+
+class LiveSink:
+    """The rows served live (``spec["foxglove_port"]``, mcap_trace.FoxgloveSink) beside the file, if any."""
+
+    def __init__(self, file_sink, spec: dict, row: struct.Struct) -> None:
+        from .mcap_trace import FoxgloveSink
+        self.file_sink, self.row = file_sink, row
+        self.columns = ["t"] + list(spec["columns"]) + ["link_ok"]
+        self.spec = spec
+        self.live = FoxgloveSink(int(spec["foxglove_port"]), spec["role"], self.columns,
+                                 spec.get("thresholds", (0.0, 0.0, 0.0)))
+
+    def write(self, data: bytes) -> None:
+        from .mcap_trace import add_side_row
+        if self.file_sink is not None:
+            self.file_sink.write(data)
+        for r in self.row.iter_unpack(data):
+            add_side_row(self.live, self.spec["role"], self.columns, r, self.spec.get("thresholds", (0.0, 0.0, 0.0)))
+
+    def close(self) -> None:
+        if self.file_sink is not None:
+            self.file_sink.close()
+        self.live.close()
+
+
+def make_sink(spec: dict, f, fmt: str, row: struct.Struct):
+    sink = None
+    if f is not None:
+        sink = McapRowSink(f, spec, row) if spec.get("kind") == "mcap" else CsvSink(f, fmt, row)
+    if spec.get("foxglove_port"):
+        sink = LiveSink(sink, spec, row)
+    return sink
+
+
 class TraceRecorder:
     def __init__(self, path: str, columns: Sequence[str], formats: Sequence[str], batch_s: float = 0.2,
-                 max_pending: int = 8 << 20, offload: bool = True) -> None:
+                 max_pending: int = 8 << 20, offload: bool = True, spec: dict | None = None) -> None:
+        """``spec``: {"kind": "csv"} (default) or {"kind": "mcap", "role", "columns",
+        "thresholds", "metadata"} (``mcap_trace``); the writer process formats either."""
         if len(columns) != len(formats):
             raise ValueError("one format per column")
         self.path = path
+        self.spec = dict(spec or {"kind": "csv"})
         self._fmt = ",".join(formats) + "\n"
         self._row = struct.Struct("=%dd" % len(columns))
         self._pack = self._row.pack
         self.batch_s = batch_s
         self.max_pending = max_pending
-        self._f = open(path, "w", buffering=1 << 16)  # OSError here: the caller reports the path
-        self._f.write(",".join(columns) + "\n")
-        self._f.flush()
+        if path is None:  # no file: the rows only served live (spec["foxglove_port"])
+            self._f = open(os.devnull, "w")
+        elif self.spec["kind"] == "mcap":
+            self._f = open(path, "wb", buffering=1 << 16)  # OSError here: the caller reports the path
+        else:
+            self._f = open(path, "w", buffering=1 << 16)
+            self._f.write(",".join(columns) + "\n")
+            self._f.flush()
+        self._sink = None  # the in-loop sink, only without a writer process
         self._buf = bytearray()
         self._next_flush: float | None = None
         self.rows = 0
@@ -77,7 +154,8 @@ class TraceRecorder:
     def _start_writer(self) -> None:
         try:
             self._writer = subprocess.Popen(
-                [sys.executable, "-m", "common.runtime.recorder", str(self._f.fileno()), self._fmt],
+                [sys.executable, "-m", "common.runtime.recorder", str(self._f.fileno()), self._fmt,
+                 json.dumps(self.spec)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(self._f.fileno(),), start_new_session=True,
                 cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         except OSError as exc:
@@ -119,9 +197,10 @@ class TraceRecorder:
                 self.dropped += len(buf) // self._row.size
                 buf.clear()
                 return
-            self._f.write(format_rows(self._fmt, self._row, buf))
+            if self._sink is None:
+                self._sink = make_sink(self.spec, self._f, self._fmt, self._row)
+            self._sink.write(bytes(buf))
             buf.clear()
-            self._f.flush()  # into the kernel: a crash of this process loses nothing written
             return
         try:
             n = os.write(self._pipe, buf)
@@ -181,6 +260,8 @@ class TraceRecorder:
             return
         try:
             self.flush()
+            if self._sink is not None:
+                self._sink.close()
             os.fsync(self._f.fileno())
         except OSError as exc:
             self.write_error = exc.strerror
@@ -205,8 +286,8 @@ class TraceRecorder:
                 "lost_on_disk": self.lost_on_disk, "write_error": self.write_error}
 
 
-def _writer_main(fd: int, fmt: str) -> int:
-    """The writer process: packed rows on stdin, CSV on ``fd``, until EOF."""
+def _writer_main(fd: int, fmt: str, spec: dict) -> int:
+    """The writer process: packed rows on stdin, CSV or MCAP on ``fd``, until EOF."""
     # The daemon decides when recording ends (it closes the pipe, or dies): a Ctrl-C
     # or a SIGTERM meant for it must not cut the trace short.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -214,7 +295,8 @@ def _writer_main(fd: int, fmt: str) -> int:
     row = struct.Struct("=%dd" % (fmt.count("%")))
     size = row.size
     src = sys.stdin.buffer.raw
-    out = os.fdopen(fd, "w", buffering=1 << 16)
+    out = os.fdopen(fd, "wb" if spec.get("kind") == "mcap" else "w", buffering=1 << 16)
+    sink = make_sink(spec, None if spec.get("no_file") else out, fmt, row)
     pending = bytearray()
     lost = 0
     error: str | None = None
@@ -227,8 +309,7 @@ def _writer_main(fd: int, fmt: str) -> int:
         if whole:
             if error is None:
                 try:
-                    out.write(format_rows(fmt, row, bytes(pending[:whole])))
-                    out.flush()
+                    sink.write(bytes(pending[:whole]))
                 except OSError as exc:  # a full disk: say it once, count what is lost, keep draining
                     error = exc.strerror or str(exc)
                     lost += whole // size
@@ -239,6 +320,8 @@ def _writer_main(fd: int, fmt: str) -> int:
                 lost += whole // size
             del pending[:whole]
     try:
+        if error is None:
+            sink.close()  # MCAP: the summary and footer, so that readers open the file
         out.flush()
         os.fsync(out.fileno())
     except OSError as exc:
@@ -254,4 +337,4 @@ def _writer_main(fd: int, fmt: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_writer_main(int(sys.argv[1]), sys.argv[2]))
+    sys.exit(_writer_main(int(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3]) if len(sys.argv) > 3 else {}))

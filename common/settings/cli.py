@@ -41,6 +41,7 @@ class RunOptions:
     record: str | None = None
     summary_json: str | None = None
     status_file: str | None = None
+    foxglove_port: int | None = None
 
 
 def build_parser(role: str) -> argparse.ArgumentParser:
@@ -67,9 +68,11 @@ def build_parser(role: str) -> argparse.ArgumentParser:
     p.add_argument("--insecure", action="store_true", default=None,
                    help="allow a non-loopback address without a key (datagrams unauthenticated)")
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
-    p.add_argument("--record", help="per-tick CSV trace")
+    p.add_argument("--record", help="per-tick trace: CSV, or MCAP with ROS 2 messages when PATH ends in .mcap")
     p.add_argument("--summary-json", help="summary written at exit")
     p.add_argument("--status-file", help="JSON status rewritten once a second (for healthchecks)")
+    p.add_argument("--foxglove-port", type=int,
+                   help="serve this side's topics live to Foxglove on ws://127.0.0.1:PORT (off by default)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    type=str.upper, help="log level (default INFO)")
     return p
@@ -103,8 +106,10 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
                        ("--status-file", args.status_file)):
         if path is not None:
             check_output_path(path, flag)
+    if args.foxglove_port is not None and not 0 < args.foxglove_port < 65536:
+        raise ConfigError("command line", "--foxglove-port", f"must be 1..65535, got {args.foxglove_port}")
     run = RunOptions(duration=args.duration, record=args.record, summary_json=args.summary_json,
-                     status_file=args.status_file)
+                     status_file=args.status_file, foxglove_port=args.foxglove_port)
     return cfg, net, scenario, run
 
 

@@ -1,0 +1,142 @@
+"""Traces as MCAP with ROS 2 messages, for Foxglove, PlotJuggler and ``ros2 bag``
+(docs/recording.md).
+
+Per tick and device: ``sensor_msgs/msg/JointState`` on ``/master/joint_states`` or
+``/slave/joint_states`` (names waist, shoulder, elbow; position rad, velocity rad/s,
+effort N*m: the torque applied), and ``teleop_msgs/msg/SideStatus`` on ``/master/status``
+or ``/slave/status`` (the errors, thresholds, safety state, link, faults, contact).  The
+run's configuration (and, where the writer knows it, its summary) is MCAP metadata.  Log
+time is the sender's clock in nanoseconds (the daemons: CLOCK_MONOTONIC; virtual runs:
+the run's time).
+
+``McapSink`` is used by the trace writer process (a daemon's ``--record x.mcap``: the loop
+only packs rows, as for CSV) and by ``teleop-experiment --record x.mcap``.  It writes
+chunks as they fill and finishes the file when it is closed, which the writer process
+does at the end of its input: a daemon killed even by SIGKILL leaves a file that a reader
+opens, short of the last batch.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import BinaryIO
+
+from mcap.writer import CompressionType, Writer
+
+from . import ros2
+
+PROFILE = "ros2"
+
+
+class McapSink:
+    def __init__(self, stream: BinaryIO, roles: tuple[str, ...], metadata: dict | None = None,
+                 chunk_size: int = 256 * 1024) -> None:
+        self.stream = stream
+        self.w = Writer(stream, chunk_size=chunk_size, compression=CompressionType.NONE)
+        self.w.start(profile=PROFILE, library="omni-teleop")
+        js = self.w.register_schema("sensor_msgs/msg/JointState", "ros2msg", ros2.JOINT_STATE_DEF.encode())
+        ss = self.w.register_schema("teleop_msgs/msg/SideStatus", "ros2msg", ros2.SIDE_STATUS_DEF.encode())
+        self.channels = {}
+        for role in roles:
+            self.channels[role] = (self.w.register_channel(f"/{role}/joint_states", "cdr", js),
+                                   self.w.register_channel(f"/{role}/status", "cdr", ss))
+        for name, value in (metadata or {}).items():
+            self.metadata(name, value)
+        self.messages = 0
+        self.closed = False
+
+    def metadata(self, name: str, value: dict) -> None:
+        # MCAP metadata maps strings to strings: nested values as JSON
+        self.w.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in value.items()})
+
+    def add(self, role: str, t: float, q, qd, effort, error, threshold, mode: int, link_ok: bool,
+            faults: int, contact_mask: int) -> None:
+        js, st = self.channels[role]
+        ns = int(t * 1e9) if t >= 0 else 0
+        self.w.add_message(js, ns, ros2.joint_state(t, q, qd, effort), ns)
+        self.w.add_message(st, ns, ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), ns)
+        self.messages += 2
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.w.finish()
+            self.stream.flush()
+
+
+# the daemons' trace columns (common.core.side) -> the messages' fields
+def add_side_row(sink: McapSink, role: str, columns: list[str], row: tuple, thresholds) -> None:
+    c = {name: row[i] for i, name in enumerate(columns)}
+    if role == "master":
+        q = (c["q_m1"], c["q_m2"], c["q_m3"])
+        qd = (c["qd_m1"], c["qd_m2"], c["qd_m3"])
+        eff = (c["tau_h1"], c["tau_h2"], c["tau_h3"])
+        err = (c["e_m1"], c["e_m2"], c["e_m3"])
+        mask = 0
+    else:
+        q = (c["q_s1"], c["q_s2"], c["q_s3"])
+        qd = (c["qd_s1"], c["qd_s2"], c["qd_s3"])
+        eff = (c["tau_s1"], c["tau_s2"], c["tau_s3"])
+        err = (c["e_s1"], c["e_s2"], c["e_s3"])
+        mask = int(c["contact_mask"])
+    sink.add(role, c["t"], q, qd, eff, err, thresholds, int(c["mode"]), c["link_ok"] > 0.5, int(c["faults"]), mask)
+
+
+def read_trace(path) -> dict:
+    """An MCAP of this project back as arrays per topic field (teleop-plot): for each role,
+    t, q (n x 3), effort, error, mode, link_ok, contact_mask."""
+    import numpy as np
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out: dict = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            role = channel.topic.split("/")[1]
+            d = out.setdefault(role, {"js_t": [], "q": [], "qd": [], "effort": [], "st_t": [], "error": [],
+                                      "mode": [], "link_ok": [], "contact_mask": []})
+            t = decoded.stamp if hasattr(decoded, "stamp") else decoded.header.stamp
+            tt = t.sec + t.nanosec * 1e-9
+            if channel.topic.endswith("joint_states"):
+                d["js_t"].append(tt)
+                d["q"].append(decoded.position)
+                d["qd"].append(decoded.velocity)
+                d["effort"].append(decoded.effort)
+            else:
+                d["st_t"].append(tt)
+                d["error"].append(decoded.error)
+                d["mode"].append(decoded.mode)
+                d["link_ok"].append(decoded.link_ok)
+                d["contact_mask"].append(decoded.contact_mask)
+    return {role: {k: np.asarray(v, float) for k, v in d.items()} for role, d in out.items()}
+
+
+class FoxgloveSink:
+    """The same topics served live over Foxglove's WebSocket protocol (``--foxglove-port N``),
+    from the trace writer process: the control loop only packs rows, as for a file.  One row
+    in ``every`` is published (at 1600 Hz and every=10: 160 messages a second a topic, what a
+    plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s)."""
+
+    def __init__(self, port: int, role: str, columns: list[str], thresholds, every: int = 10,
+                 host: str = "127.0.0.1") -> None:
+        import foxglove
+        self.server = foxglove.start_server(name=f"omni-teleop {role}", host=host, port=port)
+        js = foxglove.Schema(name="sensor_msgs/msg/JointState", encoding="ros2msg", data=ros2.JOINT_STATE_DEF.encode())
+        ss = foxglove.Schema(name="teleop_msgs/msg/SideStatus", encoding="ros2msg", data=ros2.SIDE_STATUS_DEF.encode())
+        self.js = foxglove.Channel(f"/{role}/joint_states", schema=js, message_encoding="cdr")
+        self.st = foxglove.Channel(f"/{role}/status", schema=ss, message_encoding="cdr")
+        self.role, self.columns, self.thresholds, self.every = role, columns, thresholds, every
+        self._n = 0
+
+    # the McapSink interface that add_side_row uses
+    def add(self, role, t, q, qd, effort, error, threshold, mode, link_ok, faults, contact_mask) -> None:
+        self._n += 1
+        if self._n % self.every:
+            return
+        ns = int(t * 1e9) if t >= 0 else 0
+        self.js.log(ros2.joint_state(t, q, qd, effort), log_time=ns)
+        self.st.log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
+
+    def close(self) -> None:
+        self.server.stop()

@@ -1,0 +1,99 @@
+"""ROS 2 messages as CDR bytes, packed with ``struct`` from fixed templates (no ROS needed).
+
+``mcap_ros2``'s writer costs some 26 µs per JointState in Python; these templates cost
+about 1 µs, so a writer process keeps up with two devices at 1600 Hz.  The layouts follow
+the OMG CDR rules ROS 2 uses (little-endian encapsulation 00 01 00 00, each field aligned
+to its size counted from after the 4-byte header); tests decode every message with
+``mcap_ros2``'s decoder.  Message definitions: ``sensor_msgs/msg/JointState`` and the
+project's ``teleop_msgs/msg/SideStatus`` (docs/recording.md).
+"""
+
+from __future__ import annotations
+
+import struct
+
+JOINT_NAMES = ("waist", "shoulder", "elbow")
+
+JOINT_STATE_DEF = """std_msgs/Header header
+string[] name
+float64[] position
+float64[] velocity
+float64[] effort
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+
+SIDE_STATUS_DEF = """# One tick of one side of the teleoperation (omni-teleop, docs/recording.md).
+builtin_interfaces/Time stamp
+float64[3] error        # master: e_m = theta_s - theta_m (eq 18); slave: e_s = theta_m - theta_s, rad
+float64[3] threshold    # master: epsilon of eq 25 per joint, rad; slave: zeros
+uint8 mode              # master: 0 feedback, 1 no feedback, 3 waiting; slave: 0 tracking, 1 hold, 2 resuming, 3 waiting
+bool link_ok            # the link carried data within the watchdog's timeout
+uint32 faults           # faults so far (a non-finite torque answered by the safe state)
+uint32 contact_mask     # slave, simulated: bit i while obstacle i is touched
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+"""
+
+
+def _cdr_string(s: str, offset: int) -> tuple[bytes, int]:
+    """A CDR string at ``offset`` (from the start of the payload): its bytes (with padding
+    before it) and the new offset."""
+    pad = (-offset) % 4
+    raw = s.encode() + b"\0"
+    return b"\0" * pad + struct.pack("<I", len(raw)) + raw, offset + pad + 4 + len(raw)
+
+
+def _joint_state_template():
+    # header: stamp (int32, uint32) at offset 0, frame_id "" then the names
+    head = b""
+    off = 8  # after stamp
+    chunk, off = _cdr_string("", off)
+    head += chunk
+    pad = (-off) % 4
+    head += b"\0" * pad + struct.pack("<I", len(JOINT_NAMES))
+    off += pad + 4
+    for n in JOINT_NAMES:
+        chunk, off = _cdr_string(n, off)
+        head += chunk
+    arrays = []
+    for _ in range(3):  # position, velocity, effort: uint32 count then float64s aligned to 8
+        pad4 = (-off) % 4
+        off += pad4 + 4
+        pad8 = (-off) % 8
+        arrays.append((pad4, pad8))
+        off += pad8 + 24
+    fmt = "<4siI" + f"{len(head)}s"
+    for pad4, pad8 in arrays:
+        fmt += f"{pad4}xI{pad8}x3d"
+    return struct.Struct(fmt), head
+
+
+_JS, _JS_HEAD = _joint_state_template()
+_ENCAP = b"\x00\x01\x00\x00"
+# SideStatus: stamp (8), error at 8 (aligned), threshold at 32, mode at 56, link_ok 57,
+# faults at 60 (aligned 4), contact_mask at 64
+_SS = struct.Struct("<4siI3d3dBB2xII")
+
+
+def stamp(t: float) -> tuple[int, int]:
+    sec = int(t // 1.0)
+    return sec, int(round((t - sec) * 1e9)) % 1000000000
+
+
+def joint_state(t: float, q, qd, effort) -> bytes:
+    sec, nsec = stamp(t)
+    return _JS.pack(_ENCAP, sec, nsec, _JS_HEAD, 3, *q, 3, *qd, 3, *effort)
+
+
+def side_status(t: float, error, threshold, mode: int, link_ok: bool, faults: int, contact_mask: int) -> bytes:
+    sec, nsec = stamp(t)
+    return _SS.pack(_ENCAP, sec, nsec, *error, *threshold, int(mode), bool(link_ok), int(faults), int(contact_mask))

@@ -1,0 +1,151 @@
+"""MCAP recordings with ROS 2 messages, read back with the mcap reader; the live Foxglove view;
+the progress bar on a terminal and plain lines in a pipe."""
+
+import json
+import os
+import pty
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from daemons import ROOT, free_udp_port, start, wait
+
+pytestmark = pytest.mark.integration
+
+BIN = Path(sys.executable).parent
+SHORT = "tests/scenarios/contact_short.yaml"
+
+
+def decode_all(path: Path):
+    counts, joint_states, meta = {}, [], {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, msg in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema.name == "sensor_msgs/msg/JointState":
+                assert list(msg.name) == ["waist", "shoulder", "elbow"]
+                assert len(msg.position) == len(msg.velocity) == len(msg.effort) == 3
+                joint_states.append((channel.topic, msg))
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return counts, joint_states, meta
+
+
+def test_the_experiment_records_the_merged_run_as_ros2_messages(tmp_path):
+    r = subprocess.run([str(BIN / "teleop-experiment"), "--scenario", SHORT, "--delay-ms", "100", "--out",
+                        str(tmp_path), "--no-figures", "--record", str(tmp_path / "x.mcap")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    counts, js, meta = decode_all(tmp_path / "x.mcap")
+    ticks = json.loads((tmp_path / "summary.json").read_text())["ticks"]
+    for topic in ("/master/joint_states", "/slave/joint_states", "/master/status", "/slave/status"):
+        assert counts[topic] == ticks  # one per tick and device
+    assert json.loads(meta["run"]["delay_ms_each_way"]) == 100.0 and "joints" in meta["summary"]
+    # the trace and the recording say the same
+    trace = (tmp_path / "trace.csv").read_text().splitlines()
+    last = [float(x) for x in trace[-1].split(",")]
+    master = [m for t, m in js if t == "/master/joint_states"][-1]
+    assert master.position[0] == pytest.approx(last[1], abs=1e-6)
+    # and teleop-plot draws the figures from it
+    r = subprocess.run([str(BIN / "teleop-plot"), str(tmp_path / "x.mcap")], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0 and (tmp_path / "joint1.png").stat().st_size > 10000
+
+
+def test_a_daemons_recording_decodes_and_survives_sigkill(tmp_path):
+    mport, sport = free_udp_port(), free_udp_port()
+    s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml", "--duration", "3")
+    m = subprocess.Popen([sys.executable, "-m", "master", "--listen", f"127.0.0.1:{mport}", "--peer",
+                          f"127.0.0.1:{sport}", "--scenario", "config/scenarios/free.yaml", "--duration", "10",
+                          "--record", str(tmp_path / "master.mcap")], cwd=ROOT, stderr=subprocess.DEVNULL)
+    time.sleep(2.5)
+    m.send_signal(signal.SIGKILL)
+    m.wait(timeout=10)
+    assert wait(s, 30) == 0
+    deadline = time.monotonic() + 10
+    counts = None
+    while time.monotonic() < deadline:  # the writer finishes the file once it sees the end of its input
+        try:
+            counts, js, meta = decode_all(tmp_path / "master.mcap")
+            break
+        except Exception:
+            time.sleep(0.2)
+    assert counts is not None, "the killed daemon's MCAP cannot be read"
+    n = counts["/master/joint_states"]
+    assert 1600 * 1.8 < n < 1600 * 2.7 and counts["/master/status"] == n  # at most a batch (0.2 s) lost
+    assert json.loads(meta["run"]["rate_hz"]) == 1600.0
+
+
+def _free_tcp_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_websocket_client_on_the_foxglove_port_gets_the_server_the_channels_and_messages(tmp_path):
+    import asyncio
+
+    import websockets
+    port = _free_tcp_port()
+    d = start("slave", tmp_path, free_udp_port(), free_udp_port(), "--scenario", "config/scenarios/free.yaml",
+              "--duration", "6", "--foxglove-port", str(port))
+
+    async def client():
+        for _ in range(50):
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"])
+                break
+            except OSError:
+                await asyncio.sleep(0.1)
+        async with ws:
+            ops, chans, binary = [], {}, 0
+            while binary < 6:
+                m = await asyncio.wait_for(ws.recv(), 5)
+                if isinstance(m, str):
+                    j = json.loads(m)
+                    ops.append(j["op"])
+                    if j["op"] == "advertise":
+                        chans.update({c["topic"]: c for c in j["channels"]})
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": i, "channelId": c["id"]} for i, c in enumerate(chans.values())]}))
+                else:
+                    assert m[0] == 1  # messageData
+                    binary += 1
+            return ops, chans
+
+    ops, chans = asyncio.run(client())
+    assert ops[:2] == ["serverInfo", "advertise"]
+    assert {t: (c["encoding"], c["schemaName"]) for t, c in chans.items()} == {
+        "/slave/joint_states": ("cdr", "sensor_msgs/msg/JointState"),
+        "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus")}
+    assert wait(d, 30) == 0
+
+
+def _run_on_a_terminal(cmd) -> str:
+    master, slave = pty.openpty()
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL)
+    os.close(slave)
+    out = b""
+    try:
+        while True:
+            chunk = os.read(master, 65536)
+            if not chunk:
+                break
+            out += chunk
+    except OSError:
+        pass
+    p.wait(timeout=60)
+    return out.decode(errors="replace")
+
+
+def test_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path):
+    cmd = [str(BIN / "teleop-experiment"), "--scenario", SHORT, "--out", str(tmp_path), "--no-figures"]
+    tty = _run_on_a_terminal(cmd)
+    assert "5.0/5.0 s simulated" in tty and "100%" in tty
+    pipe = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert pipe.returncode == 0 and "simulated" not in pipe.stderr and "\r" not in pipe.stderr
