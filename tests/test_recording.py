@@ -52,6 +52,30 @@ def test_the_experiment_records_the_merged_run_as_ros2_messages(tmp_path):
     last = [float(x) for x in trace[-1].split(",")]
     master = [m for t, m in js if t == "/master/joint_states"][-1]
     assert master.position[0] == pytest.approx(last[1], abs=1e-6)
+    # the arms in 3D: /tf through the URDF's chain puts each stylus where the model's kinematics does
+    import numpy as np
+
+    from common.model.dynamics import tip_position
+
+    def rotate(r, v):
+        u, w = np.array([r.x, r.y, r.z]), r.w
+        return 2 * u.dot(v) * u + (w * w - u.dot(u)) * v + 2 * w * np.cross(u, v)
+
+    last, checked = {}, 0
+    with open(tmp_path / "x.mcap", "rb") as f:
+        for schema, channel, message, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic.endswith("joint_states"):
+                last[channel.topic.split("/")[1]] = msg.position
+            elif channel.topic == "/tf":
+                tr = {t.child_frame_id: t.transform for t in msg.transforms}
+                role = msg.transforms[0].child_frame_id.split("/")[0]
+                p = np.array([0.0, -0.135, 0.0])
+                for link in ("forearm", "upper_arm", "waist"):
+                    t = tr[f"{role}/{link}"]
+                    p = rotate(t.rotation, p) + np.array([t.translation.x, t.translation.y, t.translation.z])
+                assert np.allclose(p, tip_position(*last[role]), atol=1e-12)
+                checked += 1
+    assert checked >= 2 * ticks // 32 and counts["/master/robot_description"] == 1
     # and teleop-plot draws the figures from it
     r = subprocess.run([str(BIN / "teleop-plot"), str(tmp_path / "x.mcap")], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0 and (tmp_path / "joint1.png").stat().st_size > 10000
@@ -122,7 +146,7 @@ def test_a_websocket_client_on_the_foxglove_port_gets_the_server_the_channels_an
     assert ops[:2] == ["serverInfo", "advertise"]
     assert {t: (c["encoding"], c["schemaName"]) for t, c in chans.items()} == {
         "/slave/joint_states": ("cdr", "sensor_msgs/msg/JointState"),
-        "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus")}
+        "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus"), "/tf": ("cdr", "tf2_msgs/msg/TFMessage")}
     assert wait(d, 30) == 0
 
 

@@ -36,13 +36,21 @@ class McapSink:
         self.w.start(profile=PROFILE, library="omni-teleop")
         js = self.w.register_schema("sensor_msgs/msg/JointState", "ros2msg", ros2.JOINT_STATE_DEF.encode())
         ss = self.w.register_schema("teleop_msgs/msg/SideStatus", "ros2msg", ros2.SIDE_STATUS_DEF.encode())
+        tf = self.w.register_schema("tf2_msgs/msg/TFMessage", "ros2msg", ros2.TF_MESSAGE_DEF.encode())
+        st = self.w.register_schema("std_msgs/msg/String", "ros2msg", ros2.STRING_DEF.encode())
+        self.tf = self.w.register_channel("/tf", "cdr", tf)
+        tf_static = self.w.register_channel("/tf_static", "cdr", tf)
         self.channels = {}
         for role in roles:
             self.channels[role] = (self.w.register_channel(f"/{role}/joint_states", "cdr", js),
                                    self.w.register_channel(f"/{role}/status", "cdr", ss))
+            desc = self.w.register_channel(f"/{role}/robot_description", "cdr", st)
+            self.w.add_message(desc, 0, ros2.string_message(robot_description(role)), 0)
+            self.w.add_message(tf_static, 0, ros2.tf_message(0.0, static_transforms(role)), 0)
         for name, value in (metadata or {}).items():
             self.metadata(name, value)
         self.messages = 0
+        self._ticks = {role: 0 for role in roles}
         self.closed = False
 
     def metadata(self, name: str, value: dict) -> None:
@@ -56,6 +64,11 @@ class McapSink:
         self.w.add_message(js, ns, ros2.joint_state(t, q, qd, effort), ns)
         self.w.add_message(st, ns, ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), ns)
         self.messages += 2
+        k = self._ticks[role]
+        self._ticks[role] = k + 1
+        if k % TF_EVERY == 0:
+            self.w.add_message(self.tf, ns, ros2.tf_message(t, joint_transforms(role, q)), ns)
+            self.messages += 1
 
     def close(self) -> None:
         if not self.closed:
@@ -92,7 +105,8 @@ def read_trace(path) -> dict:
     out: dict = {}
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                topics=[f"/{r}/{k}" for r in ("master", "slave") for k in ("joint_states", "status")]):
             role = channel.topic.split("/")[1]
             d = out.setdefault(role, {"js_t": [], "q": [], "qd": [], "effort": [], "st_t": [], "error": [],
                                       "mode": [], "link_ok": [], "contact_mask": []})
@@ -126,6 +140,8 @@ class FoxgloveSink:
         ss = foxglove.Schema(name="teleop_msgs/msg/SideStatus", encoding="ros2msg", data=ros2.SIDE_STATUS_DEF.encode())
         self.js = foxglove.Channel(f"/{role}/joint_states", schema=js, message_encoding="cdr")
         self.st = foxglove.Channel(f"/{role}/status", schema=ss, message_encoding="cdr")
+        tf = foxglove.Schema(name="tf2_msgs/msg/TFMessage", encoding="ros2msg", data=ros2.TF_MESSAGE_DEF.encode())
+        self.tf = foxglove.Channel("/tf", schema=tf, message_encoding="cdr")
         self.role, self.columns, self.thresholds, self.every = role, columns, thresholds, every
         self._n = 0
 
@@ -137,6 +153,41 @@ class FoxgloveSink:
         ns = int(t * 1e9) if t >= 0 else 0
         self.js.log(ros2.joint_state(t, q, qd, effort), log_time=ns)
         self.st.log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
+        if self._n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
+            self.tf.log(ros2.tf_message(t, static_transforms(role)[:1] + joint_transforms(role, q)
+                                        + static_transforms(role)[1:]), log_time=ns)
 
     def close(self) -> None:
         self.server.stop()
+
+
+# -- the arms in 3D: /tf for each device, side by side, and its URDF -------------------------
+URDF_PATH = __import__("pathlib").Path(__file__).resolve().parents[2] / "config" / "urdf" / "phantom_omni.urdf"
+BASE_OFFSET = {"master": (-0.2, 0.0, 0.0), "slave": (0.2, 0.0, 0.0)}  # m, in the frame "world"
+TF_EVERY = 32  # one /tf per 32 ticks: 50 Hz at 1600 Hz
+
+
+def _axis_angle(axis, a: float):
+    import math
+    s = math.sin(0.5 * a)
+    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * a))
+
+
+def static_transforms(role: str):
+    return [("world", f"{role}/base_link", BASE_OFFSET[role], (0.0, 0.0, 0.0, 1.0)),
+            (f"{role}/forearm", f"{role}/stylus", (0.0, -0.135, 0.0), (0.0, 0.0, 0.0, 1.0))]
+
+
+def joint_transforms(role: str, q):
+    """The URDF's moving joints (config/urdf/phantom_omni.urdf) at the model's angles q."""
+    p = f"{role}/"
+    return [(p + "base_link", p + "waist", (0.0, 0.135, -0.135), _axis_angle((0.0, -1.0, 0.0), q[0])),
+            (p + "waist", p + "upper_arm", (0.0, 0.0, 0.0), _axis_angle((-1.0, 0.0, 0.0), q[1])),
+            (p + "upper_arm", p + "forearm", (0.0, 0.0, 0.135), _axis_angle((-1.0, 0.0, 0.0), q[2] - q[1]))]
+
+
+def robot_description(role: str) -> str:
+    """The URDF with this device's frame prefix (its links are ``role/...``)."""
+    import re
+    text = URDF_PATH.read_text()
+    return re.sub(r'(link(?:\s+name)?=")([a-z_]+)"', lambda m: f'{m.group(1)}{role}/{m.group(2)}"', text)

@@ -97,3 +97,58 @@ def joint_state(t: float, q, qd, effort) -> bytes:
 def side_status(t: float, error, threshold, mode: int, link_ok: bool, faults: int, contact_mask: int) -> bytes:
     sec, nsec = stamp(t)
     return _SS.pack(_ENCAP, sec, nsec, *error, *threshold, int(mode), bool(link_ok), int(faults), int(contact_mask))
+
+
+TF_MESSAGE_DEF = """geometry_msgs/TransformStamped[] transforms
+================================================================================
+MSG: geometry_msgs/TransformStamped
+std_msgs/Header header
+string child_frame_id
+Transform transform
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+================================================================================
+MSG: geometry_msgs/Transform
+Vector3 translation
+Quaternion rotation
+================================================================================
+MSG: geometry_msgs/Vector3
+float64 x
+float64 y
+float64 z
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+"""
+
+STRING_DEF = "string data\n"
+
+
+def tf_message(t: float, transforms) -> bytes:
+    """``tf2_msgs/msg/TFMessage``: transforms = [(parent, child, (x, y, z), (qx, qy, qz, qw))]."""
+    sec, nsec = stamp(t)
+    out = bytearray(_ENCAP)
+    out += struct.pack("<I", len(transforms))
+    for parent, child, tr, rot in transforms:
+        off = len(out) - 4
+        out += b"\0" * ((-off) % 4) + struct.pack("<iI", sec, nsec)
+        for s in (parent, child):
+            chunk, _ = _cdr_string(s, len(out) - 4)
+            out += chunk
+        out += b"\0" * ((-(len(out) - 4)) % 8)
+        out += struct.pack("<7d", *tr, *rot)
+    return bytes(out)
+
+
+def string_message(text: str) -> bytes:
+    chunk, _ = _cdr_string(text, 0)
+    return _ENCAP + chunk
