@@ -51,7 +51,10 @@ def test_pair_runs_at_rate_and_free_motion_gives_no_feedback(tmp_path, delay):
     tau = [column(tmp_path / "master.csv", f"tau_h{j}") for j in (1, 2, 3)]
     assert all(x == 0.0 for col in tau for x in col)
     link = column(tmp_path / "master.csv", "link_ok")
-    assert sum(link) > 0.6 * len(link)  # up within the first second; the slave stops first at the end
+    # up once data flows (docs/protocol.md): the sessions bind in one delay, the first STATE takes another, the
+    # first ERRORS a third; then up to the end, less the moment the slave stops first
+    expected_up_s = 4.0 - 3 * delay / 1000.0 - 0.5
+    assert sum(link) > 0.9 * expected_up_s / 4.0 * len(link)
 
 
 def test_contact_on_the_slave_reaches_the_master(tmp_path):
