@@ -14,20 +14,17 @@ import struct
 
 JOINT_NAMES = ("waist", "shoulder", "elbow")
 
+# the dependencies of a ros2msg definition follow it, each after a separator line
+_SEP = "=" * 80 + "\n"
+_TIME = _SEP + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+_HEADER = _SEP + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+
 JOINT_STATE_DEF = """std_msgs/Header header
 string[] name
 float64[] position
 float64[] velocity
 float64[] effort
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"""
+""" + _HEADER + _TIME
 
 SIDE_STATUS_DEF = """# One tick of one side of the teleoperation (omni-teleop, docs/recording.md).
 builtin_interfaces/Time stamp
@@ -37,11 +34,7 @@ uint8 mode              # master: 0 feedback, 1 no feedback, 3 waiting; slave: 0
 bool link_ok            # the link carried data within the watchdog's timeout
 uint32 faults           # faults so far (a non-finite torque answered by the safe state)
 uint32 contact_mask     # slave, simulated: bit i while obstacle i is touched
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-"""
+""" + _TIME
 
 
 def _cdr_string(s: str, offset: int) -> tuple[bytes, int]:
@@ -99,36 +92,12 @@ def side_status(t: float, error, threshold, mode: int, link_ok: bool, faults: in
     return _SS.pack(_ENCAP, sec, nsec, *error, *threshold, int(mode), bool(link_ok), int(faults), int(contact_mask))
 
 
-TF_MESSAGE_DEF = """geometry_msgs/TransformStamped[] transforms
-================================================================================
-MSG: geometry_msgs/TransformStamped
-std_msgs/Header header
-string child_frame_id
-Transform transform
-================================================================================
-MSG: std_msgs/Header
-builtin_interfaces/Time stamp
-string frame_id
-================================================================================
-MSG: builtin_interfaces/Time
-int32 sec
-uint32 nanosec
-================================================================================
-MSG: geometry_msgs/Transform
-Vector3 translation
-Quaternion rotation
-================================================================================
-MSG: geometry_msgs/Vector3
-float64 x
-float64 y
-float64 z
-================================================================================
-MSG: geometry_msgs/Quaternion
-float64 x
-float64 y
-float64 z
-float64 w
-"""
+TF_MESSAGE_DEF = ("geometry_msgs/TransformStamped[] transforms\n" + _SEP
+                  + "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n"
+                  "Transform transform\n" + _HEADER + _TIME + _SEP
+                  + "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n" + _SEP
+                  + "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n" + _SEP
+                  + "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n")
 
 STRING_DEF = "string data\n"
 
