@@ -223,6 +223,7 @@ class MasterCore:
         self.latest: SlaveErrors | None = None
         self.stale = 0
         self.unmatched = 0
+        self.limit_reason: str | None = None  # (the master has no limit trips: for the side's logs)
         self.e: Vec3 = ZERO3
         self.active = (False, False, False)
         self.last: tuple[Vec3, Vec3, Vec3] = (ZERO3, ZERO3, ZERO3)

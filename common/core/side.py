@@ -171,7 +171,7 @@ class Side:
     def _log_transitions(self) -> None:
         tr = self.core.transitions
         for (_, a, ev, b) in tr[self._logged_transitions:]:
-            why = getattr(self.core, "limit_reason", None) if ev == "limit" else None
+            why = self.core.limit_reason if ev == "limit" else None
             self.log.info("%s: %s -> %s on %s%s", self.role, a, b, ev, f" ({why})" if why else "")
         self._logged_transitions = len(tr)
         if len(tr) > 1000:  # keep memory flat on a flapping link
