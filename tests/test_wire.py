@@ -91,6 +91,7 @@ def _plausible(ev):
     return b.errors((*m.e, *m.ed, *m.edd, m.status)) is None
 
 
+@pytest.mark.slow
 @settings(max_examples=3000, deadline=None)
 @given(st.integers(0, 77), ops)
 def test_a_mutant_is_refused_with_a_named_reason_or_is_a_believable_message(i, mutation):
@@ -107,6 +108,7 @@ def test_a_mutant_is_refused_with_a_named_reason_or_is_a_believable_message(i, m
     assert after[0] == before[0] + 1 and after[1] == before[1] + 1  # counted exactly once
 
 
+@pytest.mark.slow
 @settings(max_examples=2000, deadline=None)
 @given(st.integers(0, 77), ops)
 def test_with_a_key_every_mutant_is_refused(i, mutation):
