@@ -8,7 +8,8 @@ passes ``now`` and carries bytes.  Two calls make up its whole life:
   checks into the core (the daemons call it when a datagram arrives, the virtual runner
   when its delay line releases one);
 * ``tick(now)``: the per-tick sequence, written once for both roles, in this order:
-  link watchdog, device read, a non-finite reading refused, link guard, core step,
+  link watchdog (link loss reaches the core there, once), device read, a non-finite
+  reading refused, core step,
   guarded write (a non-finite torque never reaches the device), datagrams out (data
   only once the endpoint is bound, hellos when the endpoint says so), trace row.
   It returns the datagrams to send; ``row()`` is the tick's trace row (``COLUMNS``),
@@ -126,8 +127,8 @@ class Side:
             self._last = (q, None, now, False)
             msg = None
         else:
-            if not link_ok and core.latest is not None:
-                core.link_lost(now)
+            # (link loss reaches the core once: the watchdog's LinkDown above, or a BYE or a
+            # restart in receive_datagram; the link is never down while the core holds a peer message)
             tau, msg = core.step(now, q)
             if not isfinite(tau[0] + tau[1] + tau[2]):
                 self._fault(tau, now)
