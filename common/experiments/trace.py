@@ -83,7 +83,7 @@ def mcap_from_daemons(path: Path, master_csv: Path, slave_csv: Path, thresholds,
         sink = McapSink(f, ("master", "slave"), metadata=metadata)
         for role, csv in (("master", master_csv), ("slave", slave_csv)):
             cols = read_csv(csv)
-            names = list(cols)
+            names = tuple(cols)
             data = np.column_stack([cols[c] for c in names])
             thr = thresholds if role == "master" else (0.0, 0.0, 0.0)
             for row in data:

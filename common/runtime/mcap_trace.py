@@ -19,6 +19,7 @@ opens, short of the last batch.
 from __future__ import annotations
 
 import json
+from functools import lru_cache
 from typing import BinaryIO
 
 from mcap.writer import CompressionType, Writer
@@ -77,22 +78,24 @@ class McapSink:
             self.stream.flush()
 
 
-# the daemons' trace columns (common.core.side) -> the messages' fields
-def add_side_row(sink: McapSink, role: str, columns: list[str], row: tuple, thresholds) -> None:
-    c = {name: row[i] for i, name in enumerate(columns)}
-    if role == "master":
-        q = (c["q_m1"], c["q_m2"], c["q_m3"])
-        qd = (c["qd_m1"], c["qd_m2"], c["qd_m3"])
-        eff = (c["tau_h1"], c["tau_h2"], c["tau_h3"])
-        err = (c["e_m1"], c["e_m2"], c["e_m3"])
-        mask = 0
-    else:
-        q = (c["q_s1"], c["q_s2"], c["q_s3"])
-        qd = (c["qd_s1"], c["qd_s2"], c["qd_s3"])
-        eff = (c["tau_s1"], c["tau_s2"], c["tau_s3"])
-        err = (c["e_s1"], c["e_s2"], c["e_s3"])
-        mask = int(c["contact_mask"])
-    sink.add(role, c["t"], q, qd, eff, err, thresholds, int(c["mode"]), c["link_ok"] > 0.5, int(c["faults"]), mask)
+# the daemons' trace columns (common.core.side) -> the messages' fields, by index, found once
+_FIELDS = {"master": ("q_m", "qd_m", "tau_h", "e_m"), "slave": ("q_s", "qd_s", "tau_s", "e_s")}
+
+
+@lru_cache(maxsize=None)
+def _indices(role: str, columns: tuple) -> tuple:
+    at = columns.index
+    groups = tuple(tuple(at(f"{p}{j}") for j in (1, 2, 3)) for p in _FIELDS[role])
+    mask = at("contact_mask") if role == "slave" else None
+    return groups, at("t"), at("mode"), at("link_ok"), at("faults"), mask
+
+
+def add_side_row(sink: McapSink, role: str, columns: tuple, row: tuple, thresholds) -> None:
+    """One row of a daemon's trace (its ``COLUMNS`` between ``t`` and ``link_ok``) as messages."""
+    (q, qd, eff, err), it, im, il, ifa, imask = _indices(role, columns)
+    sink.add(role, row[it], (row[q[0]], row[q[1]], row[q[2]]), (row[qd[0]], row[qd[1]], row[qd[2]]),
+             (row[eff[0]], row[eff[1]], row[eff[2]]), (row[err[0]], row[err[1]], row[err[2]]), thresholds,
+             int(row[im]), row[il] > 0.5, int(row[ifa]), int(row[imask]) if imask is not None else 0)
 
 
 def read_trace(path) -> dict:

@@ -68,7 +68,7 @@ class McapRowSink:
         from .mcap_trace import McapSink
         self.sink = McapSink(f, (spec["role"],), metadata=spec.get("metadata"))
         self.spec, self.row = spec, row
-        self.columns = ["t"] + list(spec["columns"]) + ["link_ok"]
+        self.columns = ("t", *spec["columns"], "link_ok")
 
     def write(self, data: bytes) -> None:
         from .mcap_trace import add_side_row
@@ -87,7 +87,7 @@ class LiveSink:
     def __init__(self, file_sink, spec: dict, row: struct.Struct) -> None:
         from .mcap_trace import FoxgloveSink
         self.file_sink, self.row = file_sink, row
-        self.columns = ["t"] + list(spec["columns"]) + ["link_ok"]
+        self.columns = ("t", *spec["columns"], "link_ok")
         self.spec = spec
         self.live = FoxgloveSink(int(spec["foxglove_port"]), spec["role"], self.columns,
                                  spec.get("thresholds", (0.0, 0.0, 0.0)))
