@@ -83,13 +83,15 @@ def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
 
 def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
     tap = Rewrite(1600, lambda f: f.__setitem__(4, f[4] + 65000))
-    ms, ss = _run_through(tmp_path, tap)
+    ms, ss = _run_through(tmp_path, tap, seconds="10")
     assert tap.done and ss["rejected_by_reason"] == {"seq_jump": 1}
     modes = column(tmp_path / "slave.csv", "mode")
     link = column(tmp_path / "slave.csv", "link_ok")
-    up = [m for m, k in zip(modes, link) if k == 1.0]
-    not_tracking = sum(1 for m in modes if m in (1.0, 2.0)) / len(modes)
-    assert not_tracking < 0.10 and len(up) > 0.8 * len(modes)
+    # the run while the master runs: up to its BYE (the slave, started first, holds after it)
+    end = max(i for i, k in enumerate(link) if k == 1.0) + 1
+    modes, link = modes[:end], link[:end]
+    not_tracking = sum(1 for m in modes if m in (1.0, 2.0)) / len(modes)  # the start-up rendezvous included
+    assert not_tracking < 0.10 and sum(link) > 0.8 * len(modes)
     assert ss["link_downs"] == 0
 
 
