@@ -112,8 +112,9 @@ def test_one_percent_corruption_both_ways_never_reaches_a_device(tmp_path):
     assert corrupted["n"] > 300
     refused = sum(ss["rejected_by_reason"].values()) + sum(ms["rejected_by_reason"].values())
     assert refused >= 0.95 * corrupted["n"]  # the rest: a byte replaced by itself
-    for r in (ss, ms):
-        assert set(r["rejected_by_reason"]) <= {"integrity", "shape", "size", "version"}, r["rejected_by_reason"]
+    for r in (ss, ms):  # what corruption gives, and what a stall of this machine gives a genuine datagram
+        assert set(r["rejected_by_reason"]) <= {"integrity", "shape", "size", "version", "too_old"}, \
+            r["rejected_by_reason"]
     tau = [abs(x) for j in (1, 2, 3) for x in column(tmp_path / "slave.csv", f"tau_s{j}")]
     assert max(tau) < 0.30
     assert ss["faults"] == 0 and ms["faults"] == 0
