@@ -10,13 +10,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test test-fast demo study compose bench clean
 
-$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/omni.h
+$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
-	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')"; \
+	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
+	  $(PY) -c "import common.hal._hdservo" || { echo 'a C compiler is here but the OpenHaptics servo callback (common/hal/_hdservo.c) did not build'; exit 1; }; \
 	fi
 	touch $(STAMP)
 

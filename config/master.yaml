@@ -19,10 +19,18 @@ device:
     substeps: 2               # physics steps per control tick
     encoder_quantum: 4.0e-4   # rad per encoder count
     torque_limit: [0.35, 0.35, 0.35]   # N*m
-  openhaptics:
+  openhaptics:                # docs/openhaptics.md
     library: null             # path to libHD.so; null: $TELEOP_LIBHD, then the system search path
-    device_name: Default Device
-    torque_limit: [0.35, 0.35, 0.35]   # N*m
+    device_name: null         # HD device name; null: HD_DEFAULT_DEVICE ("Default Device", "Default PHANToM": named ones)
+    torque_limit: [0.35, 0.35, 0.35]   # N*m, per joint, in the model's joints
+    joint_map:                # libHD's joint angles -> the model's: q = sign * a + offset
+      sign: [1, 1, 1]
+      offset_deg: [0, 0, 0]
+      elbow: absolute         # absolute (libHD reports the elbow from the vertical, as the model) | relative
+    watchdog_ms: 20           # the C servo callback ramps the torque to zero when not refreshed this long
+    ramp_ms: 20               # ... over this long
+    recover_ms: 100           # after a device error (warm motors, max velocity) the torque restarts from zero over this
+    calibration_timeout_s: 30 # wait this long for calibration (stylus in the inkwell), then exit 2
 
 network:
   listen: 127.0.0.1:47001     # HOST:PORT this daemon binds

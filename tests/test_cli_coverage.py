@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+import fakehd
 from daemons import ROOT, free_udp_port, read_csv
 
 pytestmark = pytest.mark.integration
@@ -74,7 +75,10 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
                    "simulated": {"substeps": 2, "encoder_quantum": 4e-4, "torque_limit": [0.35, 0.35, 0.35],
                                  "restitution": 0.0 if role == "master" else 0.2},
                    "openhaptics": {"library": "/nonexistent/libHD.so", "device_name": "Default Device",
-                                   "torque_limit": [0.3, 0.3, 0.3]}},
+                                   "torque_limit": [0.3, 0.3, 0.3],
+                                   "joint_map": {"sign": [1, 1, 1], "offset_deg": [0, 0, 0], "elbow": "absolute"},
+                                   "watchdog_ms": 20, "ramp_ms": 20, "recover_ms": 100,
+                                   "calibration_timeout_s": 5}},
         "network": {"listen": "127.0.0.1:1", "peer": "127.0.0.1:2", "delay_ms": 5, "jitter_ms": 0, "loss": 0,
                     "burst_enter": 0.0, "burst_exit": 1.0, "duplicate": 0, "reorder": False,
                     "outages": [[1.5, 0.01]], "seed": 1, "link_timeout_ms": 150, "max_age_ms": 0,
@@ -204,12 +208,48 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert "t_e per episode" in (tmp_path / "st" / "report.md").read_text()
 
 
+def test_the_doctor_with_every_flag(files, tmp_path):
+    """teleop-doctor against the fake libHD: ready, needs the inkwell, no library, no such
+    device, a bad config; the slave config of this module sets every openhaptics key."""
+    lib = fakehd.build()
+    if lib is None:
+        pytest.skip("needs a C compiler (gcc) to build the fake libHD")
+    tmp, f = files
+    env = dict(os.environ, FAKEHD_REPORT=str(tmp_path / "fake.json"))
+    r = run("teleop-doctor", ["--library", lib, "--config", str(f["slave"]), "--device", "Default Device",
+                              "--rate-s", "1", "--live-s", "0.5", "--calibration-timeout-s", "3",
+                              "--log-level", "INFO"], env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = r.stdout
+    assert "ok    HD library " + lib in out and "calibration: ok, style inkwell" in out
+    rate = float(re.search(r"servo rate (\d+) Hz", out).group(1))
+    assert 900 <= rate <= 1100
+    assert out.count("joints (model convention, deg)") >= 2 and "ready:" in out
+    rep = json.loads((tmp_path / "fake.json").read_text())
+    assert rep["violations"] == 0 and rep["torque_while_disabled"] == 0 and not rep["initialized"]
+    assert rep["force_enabled"] == 0  # the doctor never turns force output on
+    # a device whose calibration waits for the stylus
+    r = run("teleop-doctor", ["--library", lib, "--calibration-timeout-s", "0.5"],
+            env=dict(env, FAKEHD_CALIBRATION="manual:100000000"))
+    assert r.returncode == 1 and "put the stylus in the inkwell" in r.stdout, r.stdout
+    # an HD error at init is decoded with hdGetErrorString, for every default name tried
+    r = run("teleop-doctor", ["--library", lib], env=dict(env, FAKEHD_INIT_ERROR="0x0302"))
+    assert r.returncode == 1 and r.stdout.count("HD_COMM_ERROR") >= 3 and "Communication error" in r.stdout
+    assert "no device opened" in r.stdout
+    r = run("teleop-doctor", ["--library", str(tmp_path / "none" / "libHD.so")], env=env)
+    assert r.returncode == 1 and "TELEOP_LIBHD" in r.stdout
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("device:\n  openhaptics:\n    watchdog_ms: -1\n")
+    r = run("teleop-doctor", ["--config", str(bad)], env=env)
+    assert r.returncode == 2 and "device.openhaptics.watchdog_ms" in r.stderr and str(bad) in r.stderr
+
+
 # flags of other programs that the docs name (dockerd's real-time budget)
 OTHER_PROGRAMS = {"--cpu-rt-runtime"}
 
 
 def _documented_flags() -> set[str]:
-    text = (ROOT / "README.md").read_text() + (ROOT / "docs" / "config.md").read_text()
+    text = "".join((ROOT / p).read_text() for p in ("README.md", "docs/config.md", "docs/openhaptics.md"))
     return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)) - OTHER_PROGRAMS
 
 
@@ -224,11 +264,13 @@ def _documented_keys() -> set[str]:
 
 def _parser_flags() -> dict[str, set[str]]:
     from common.experiments.cli import build_parser as experiment
+    from common.runtime.doctor import build_parser as doctor
     from common.experiments.study import build_parser as study
     from common.settings.cli import build_parser as daemon
     out = {}
     # both daemons have one parser (common.settings.cli): its flags count as run when either daemon runs them
-    for prog, p in (("daemons", daemon("master")), ("teleop-experiment", experiment()), ("teleop-study", study())):
+    for prog, p in (("daemons", daemon("master")), ("teleop-experiment", experiment()), ("teleop-study", study()),
+                      ("teleop-doctor", doctor())):
         out[prog] = {o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"}
     return out
 

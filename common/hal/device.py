@@ -96,6 +96,7 @@ class Device:
         self.torque_limit: Vec3 = tuple(float(v) for v in torque_limit)  # type: ignore[assignment]
         self.state = Lifecycle.UNCONFIGURED
         self.fault_reason: str | None = None
+        self.last_fault: str | None = None
         self.applied: Vec3 = (0.0, 0.0, 0.0)
         """The torque the device was last commanded after clipping to its limits, N*m."""
 
@@ -125,6 +126,7 @@ class Device:
     def _fault(self, reason: str) -> None:
         self.state = Lifecycle.FAULT
         self.fault_reason = reason
+        self.last_fault = reason  # kept through deactivate, for the summary
 
     @property
     def enabled(self) -> bool:
@@ -141,6 +143,10 @@ class Device:
     def start_scenario(self, now: float) -> None:
         """The scenario's time zero (a simulated operator starts its script, obstacles
         their clock); nothing to do on hardware."""
+
+    def diagnostics(self) -> dict:
+        """Counters of the backend for the summary (the OpenHaptics servo's); {} when none."""
+        return {}
 
     def true_position(self) -> Vec3 | None:
         """The joint angles without measurement error where the backend knows them (the

@@ -1,142 +1,96 @@
 """HAL backend for a real Phantom Omni / Geomagic Touch through the OpenHaptics HD API (libHD).
 
-The HD scheduler owns the device's servo loop: it calls our servo callback
-from its own thread at the device rate.  Inside one frame
-(hdBeginFrame/hdEndFrame, the only place the HD API allows device I/O) the
-callback reads HD_CURRENT_JOINT_ANGLES and writes HD_CURRENT_JOINT_TORQUE
-from the latest command.  ``read``/``write`` on the control loop's side only
-exchange immutable tuples with the callback, which is safe under the GIL.
+libHD's scheduler thread owns the servo loop.  The servo callback is C
+(``common/hal/_hdservo.c``): one balanced frame per servo tick, no Python and no GIL; it
+exchanges the latest reading and the latest command with ``read``/``write`` through
+seqlocks, and ramps the torque to zero on its own when the command is not refreshed
+(``watchdog_ms``), so a hung Python process cannot hold a torque on the device.
 
-Units: the interface is SI (rad, N*m); OpenHaptics takes joint torque in
-mN*m, converted here and nowhere else.
+Lifecycle (every step unwinds what the earlier ones did when a later one fails):
+configure: hdInitDevice, the calibration style, the servo callback scheduled, hdStartScheduler,
+then calibration checked *by the running servo loop* (hdScheduleSynchronous, as the
+vendor's Calibration example) and updated when it needs it, for up to
+``calibration_timeout_s``, with one message when it needs a person (stylus in the inkwell).
+activate / deactivate: force output switched on / off by the servo thread, the command zeroed.
+shutdown: force off, hdStopScheduler, hdUnschedule, hdDisable(HD_FORCE_OUTPUT), hdDisableDevice.
 
-The library is found, in order, from the ``library`` argument (config key
-``device.openhaptics.library``), the environment variable ``TELEOP_LIBHD``, and
-the dynamic loader's search for ``libHD.so``.  A machine without it gets one
-``DeviceError`` naming the library and those two settings.
+Errors: force errors (warm motors, exceeded velocity or force) are counted, logged at most
+once a second, and the servo restarts the torque from zero; fatal ones (communication,
+scheduler, device fault) move the device to FAULT with the reason, so the side falls back
+to its safe state.
+
+Units and joints: the interface is SI (rad, N*m) in the model's joint convention;
+OpenHaptics takes joint torque in mN*m in its own.  ``JointMap`` converts at this edge
+and nowhere else (docs/openhaptics.md).
 """
 
 from __future__ import annotations
 
-import ctypes
+import importlib
+import logging
 import math
-import os
 import time
-from typing import Callable, Sequence
+from dataclasses import dataclass
+from typing import Sequence
 
+from . import hdapi
 from .device import Device, DeviceError, JointReading, Lifecycle, Status
+from .hdapi import HDLibrary, error_name
 
 Vec3 = tuple[float, float, float]
-
-# hdDefines.h (OpenHaptics 3.x)
-HD_SUCCESS = 0x0000
-HD_INVALID_HANDLE = 0xFFFFFFFF
-HD_CURRENT_JOINT_ANGLES = 0x2100
-HD_CURRENT_JOINT_TORQUE = 0x2703
-HD_FORCE_OUTPUT = 0x4000
-HD_CALIBRATION_OK = 0x5000
-HD_CALIBRATION_NEEDS_UPDATE = 0x5001
-HD_CALIBRATION_NEEDS_MANUAL_INPUT = 0x5002
-HD_CALIBRATION_INKWELL = 1 << 2
-HD_CALLBACK_DONE = 0
-HD_CALLBACK_CONTINUE = 1
-HD_DEFAULT_SCHEDULER_PRIORITY = (0xFFFF + 0) // 2
-
-ERROR_NAMES = {
-    0x0100: "HD_INVALID_ENUM", 0x0101: "HD_INVALID_VALUE", 0x0102: "HD_INVALID_OPERATION",
-    0x0103: "HD_INVALID_INPUT_TYPE", 0x0104: "HD_BAD_HANDLE",
-    0x0200: "HD_WARM_MOTORS", 0x0201: "HD_EXCEEDED_MAX_FORCE", 0x0202: "HD_EXCEEDED_MAX_FORCE_IMPULSE",
-    0x0203: "HD_EXCEEDED_MAX_VELOCITY", 0x0204: "HD_FORCE_ERROR",
-    0x0300: "HD_DEVICE_FAULT", 0x0301: "HD_DEVICE_ALREADY_INITIATED", 0x0302: "HD_COMM_ERROR",
-    0x0303: "HD_COMM_CONFIG_ERROR", 0x0304: "HD_TIMER_ERROR",
-    0x0400: "HD_ILLEGAL_BEGIN", 0x0401: "HD_ILLEGAL_END", 0x0402: "HD_FRAME_ERROR",
-    0x0500: "HD_INVALID_PRIORITY", 0x0501: "HD_SCHEDULER_FULL", 0x0600: "HD_INVALID_LICENSE",
-}
-
-ENV_LIBRARY = "TELEOP_LIBHD"
-CONFIG_KEY = "device.openhaptics.library"
 NM_TO_MNM = 1000.0
+STALE_READING_S = 0.25
+"""A reading this old means the servo loop stopped (libHD runs it at 1 kHz): FAULT."""
+ELBOW_CONVENTIONS = ("absolute", "relative")
 
 
-class HDErrorInfo(ctypes.Structure):
-    _fields_ = [("errorCode", ctypes.c_uint), ("internalErrorCode", ctypes.c_int), ("hHD", ctypes.c_uint)]
+@dataclass(frozen=True)
+class JointMap:
+    """The device's joint angles a (libHD's HD_CURRENT_JOINT_ANGLES) to the model's q:
+    q = sign * (E a) + offset, with E the identity when the device reports the elbow
+    absolutely, as libHD does (``elbow: absolute``), or q3 = a3 + a2 for a device whose
+    third angle is relative to the upper arm (``elbow: relative``).  Torque follows by
+    virtual work: tau_device = E^T (sign * tau_model)."""
+
+    sign: Vec3 = (1.0, 1.0, 1.0)
+    offset: Vec3 = (0.0, 0.0, 0.0)
+    elbow: str = "absolute"
+
+    def __post_init__(self) -> None:
+        if len(self.sign) != 3 or any(s not in (1.0, -1.0) for s in self.sign):
+            raise DeviceError(f"joint_map.sign must be three of +1 or -1, got {self.sign}")
+        if len(self.offset) != 3 or not all(math.isfinite(v) for v in self.offset):
+            raise DeviceError(f"joint_map.offset must be three finite numbers (rad), got {self.offset}")
+        if self.elbow not in ELBOW_CONVENTIONS:
+            raise DeviceError(f"joint_map.elbow must be one of {', '.join(ELBOW_CONVENTIONS)}, got {self.elbow!r}")
+
+    def to_model(self, a0: float, a1: float, a2: float) -> Vec3:
+        s, c = self.sign, self.offset
+        if self.elbow == "relative":
+            a2 = a2 + a1
+        return (s[0] * a0 + c[0], s[1] * a1 + c[1], s[2] * a2 + c[2])
+
+    def torque_to_device(self, t0: float, t1: float, t2: float) -> Vec3:
+        s = self.sign
+        u0, u1, u2 = s[0] * t0, s[1] * t1, s[2] * t2
+        if self.elbow == "relative":
+            u1 = u1 + u2
+        return (u0, u1, u2)
+
+    def device_limits(self, limit: Vec3) -> Vec3:
+        """The most each device joint can be asked for when each model joint is within
+        ``limit``: the servo's own clamp, a last line independent of the Python side."""
+        if self.elbow == "relative":
+            return (limit[0], limit[1] + limit[2], limit[2])
+        return limit
 
 
-class HDError(DeviceError):
-    """An HD API call reported an error through hdGetError."""
-
-    def __init__(self, function: str, code: int, internal: int) -> None:
-        self.function, self.code, self.internal = function, code, internal
-        name = ERROR_NAMES.get(code, f"0x{code:04x}")
-        super().__init__(f"OpenHaptics {function} failed: {name} (internal code {internal})")
-
-
-SERVO_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_void_p)
-
-
-class HDLibrary:
-    """The ctypes binding: every function with argtypes, restype and an errcheck on hdGetError."""
-
-    def __init__(self, path: str | None = None) -> None:
-        candidates = [c for c in (path, os.environ.get(ENV_LIBRARY)) if c]
-        if not candidates:
-            candidates = ["libHD.so"]
-        errors = []
-        self.lib = None
-        for cand in candidates:
-            try:
-                self.lib = ctypes.CDLL(cand)
-                self.path = cand
-                break
-            except OSError as exc:
-                errors.append(f"{cand}: {exc}")
-        if self.lib is None:
-            raise DeviceError(
-                "cannot load the OpenHaptics HD library (" + "; ".join(errors) + "); install OpenHaptics "
-                f"or point to libHD.so with the config key {CONFIG_KEY} or the environment variable {ENV_LIBRARY}")
-        lib = self.lib
-        try:
-            self._get_error = lib.hdGetError
-        except AttributeError:
-            raise DeviceError(f"{self.path} is not the OpenHaptics HD library: no hdGetError") from None
-        self._get_error.argtypes = []
-        self._get_error.restype = HDErrorInfo
-        u, vp, dp = ctypes.c_uint, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)
-        sig = {
-            "hdInitDevice": ([ctypes.c_char_p], u),
-            "hdDisableDevice": ([u], None),
-            "hdMakeCurrentDevice": ([u], None),
-            "hdEnable": ([u], None),
-            "hdDisable": ([u], None),
-            "hdIsEnabled": ([u], ctypes.c_ubyte),
-            "hdBeginFrame": ([u], None),
-            "hdEndFrame": ([u], None),
-            "hdGetDoublev": ([u, dp], None),
-            "hdSetDoublev": ([u, dp], None),
-            "hdStartScheduler": ([], None),
-            "hdStopScheduler": ([], None),
-            "hdScheduleAsynchronous": ([SERVO_CALLBACK, vp, ctypes.c_ushort], ctypes.c_ulong),
-            "hdUnschedule": ([ctypes.c_ulong], None),
-            "hdCheckCalibration": ([], ctypes.c_int),
-            "hdUpdateCalibration": ([u], None),
-            "hdGetErrorString": ([u], ctypes.c_char_p),
-        }
-        for name, (argtypes, restype) in sig.items():
-            try:
-                fn = getattr(lib, name)
-            except AttributeError:
-                raise DeviceError(f"{self.path} lacks {name}: not a usable OpenHaptics HD library") from None
-            fn.argtypes = argtypes
-            fn.restype = restype
-            if name != "hdGetErrorString":
-                fn.errcheck = self._errcheck
-            setattr(self, name, fn)
-
-    def _errcheck(self, result, func, args):
-        info = self._get_error()
-        if info.errorCode != HD_SUCCESS:
-            raise HDError(func.__name__, info.errorCode, info.internalErrorCode)
-        return result
+def _servo_module():
+    try:
+        return importlib.import_module(__package__ + "._hdservo")
+    except ImportError as exc:
+        raise DeviceError("the openhaptics backend needs its compiled servo callback common.hal._hdservo "
+                          f"({exc}); install with a C compiler present: pip install -e . (or make)") from None
 
 
 class OpenHapticsOmni(Device):
@@ -144,113 +98,198 @@ class OpenHapticsOmni(Device):
 
     name = "openhaptics"
 
-    def __init__(self, library: str | None = None, device_name: str = "Default Device",
-                 torque_limit: Sequence[float] = (0.35, 0.35, 0.35),
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, library: str | None = None, device_name: str | None = None,
+                 torque_limit: Sequence[float] = (0.35, 0.35, 0.35), joint_map: JointMap | None = None,
+                 watchdog_ms: float = 20.0, ramp_ms: float = 20.0, recover_ms: float = 100.0,
+                 calibration_timeout_s: float = 30.0, log: logging.Logger | None = None) -> None:
         super().__init__(tuple(torque_limit))  # type: ignore[arg-type]
+        self.servo = _servo_module()
         self.hd = HDLibrary(library)
-        self.device_name = device_name
-        self.clock = clock
+        self.device_name = device_name or None
+        self.joint_map = joint_map or JointMap()
+        self.watchdog_s, self.ramp_s, self.recover_s = watchdog_ms / 1000.0, ramp_ms / 1000.0, recover_ms / 1000.0
+        self.calibration_timeout_s = calibration_timeout_s
+        self.log = log or logging.getLogger("teleop.device.openhaptics")
         self.handle: int | None = None
         self._sched: int | None = None
-        self._callback = SERVO_CALLBACK(self._servo)  # kept referenced while scheduled
-        self._angles_buf = (ctypes.c_double * 3)()
-        self._torque_buf = (ctypes.c_double * 3)()
-        self._cmd_mnm: Vec3 = (0.0, 0.0, 0.0)
-        self._latest: tuple[float, Vec3] | None = None
-        self._servo_error: str | None = None
-        self.servo_ticks = 0
+        self._scheduler_started = False
         self.calibration: int | None = None
-
-    # -- servo thread --------------------------------------------------------------
-    def _servo(self, _data) -> int:
-        hd = self.hd
-        try:
-            hd.hdBeginFrame(self.handle)
-            try:
-                hd.hdGetDoublev(HD_CURRENT_JOINT_ANGLES, self._angles_buf)
-                t = self._torque_buf
-                t[0], t[1], t[2] = self._cmd_mnm
-                hd.hdSetDoublev(HD_CURRENT_JOINT_TORQUE, t)
-            finally:
-                hd.hdEndFrame(self.handle)
-        except Exception as exc:  # an exception must not cross into the C scheduler
-            self._servo_error = str(exc)
-            self._cmd_mnm = (0.0, 0.0, 0.0)
-            return HD_CALLBACK_DONE
-        a = self._angles_buf
-        self._latest = (self.clock(), (a[0], a[1], a[2]))
-        self.servo_ticks += 1
-        return HD_CALLBACK_CONTINUE
+        self.calibration_style: int | None = None
+        self._force_errors_seen = 0
+        self._next_error_log = 0.0
 
     # -- lifecycle -----------------------------------------------------------------
     def _on_configure(self) -> None:
-        name = None if self.device_name in (None, "", "Default Device") else self.device_name.encode()
-        self.handle = self.hd.hdInitDevice(name)
-        if self.handle == HD_INVALID_HANDLE:
-            raise DeviceError(f"OpenHaptics hdInitDevice({self.device_name!r}) returned an invalid handle")
-        self.calibration = self.hd.hdCheckCalibration()
-        if self.calibration == HD_CALIBRATION_NEEDS_UPDATE:
-            self.hd.hdUpdateCalibration(HD_CALIBRATION_INKWELL)
-            self.calibration = self.hd.hdCheckCalibration()
-        if self.calibration != HD_CALIBRATION_OK:
+        try:
+            self._open()
+        except BaseException:
             try:
                 self._release()
-            except DeviceError:
-                pass  # the calibration error is the one to report
-            raise DeviceError("the device is not calibrated (hdCheckCalibration = "
-                              f"0x{self.calibration:04x}); put the stylus in the inkwell and start again")
-        self._sched = self.hd.hdScheduleAsynchronous(self._callback, None, HD_DEFAULT_SCHEDULER_PRIORITY)
-        self.hd.hdStartScheduler()
+            except DeviceError as exc:  # the first failure is the one to report
+                self.log.error("while unwinding a failed configure: %s", exc)
+            raise
+
+    def _open(self) -> None:
+        hd, servo = self.hd, self.servo
+        name = self.device_name.encode() if self.device_name else None
+        self.handle = hd.hdInitDevice(name)
+        if self.handle == hdapi.HD_INVALID_HANDLE:
+            raise DeviceError(f"OpenHaptics hdInitDevice({self.device_name!r}) returned an invalid handle")
+        hd.hdMakeCurrentDevice(self.handle)
+        self.calibration_style = hd.calibration_style()
+        if self.calibration_style == hdapi.HD_CALIBRATION_ENCODER_RESET and \
+                hd.hdCheckCalibration() != hdapi.HD_CALIBRATION_OK:
+            raise DeviceError("the device needs an encoder-reset calibration, done by a person before the "
+                              "servo loop runs: place the arm at its reset position and run teleop-doctor")
+        servo.bind(begin=hd.address("hdBeginFrame"), end=hd.address("hdEndFrame"),
+                   get_doublev=hd.address("hdGetDoublev"), set_doublev=hd.address("hdSetDoublev"),
+                   get_error=hd.address("hdGetError"), enable=hd.address("hdEnable"),
+                   disable=hd.address("hdDisable"), check_calibration=hd.address("hdCheckCalibration"),
+                   update_calibration=hd.address("hdUpdateCalibration"), handle=self.handle)
+        lim = self.joint_map.device_limits(self.torque_limit)
+        servo.configure(timeout_s=self.watchdog_s, ramp_s=self.ramp_s, recover_s=self.recover_s,
+                        limit_mnm=tuple(v * NM_TO_MNM for v in lim), calibration_style=self.calibration_style)
+        self._sched = hd.hdScheduleAsynchronous(servo.callback_address(), None, hdapi.HD_MAX_SCHEDULER_PRIORITY)
+        hd.hdStartScheduler()
+        self._scheduler_started = True
+        self._wait_first_reading()
+        self._calibrate()
+
+    def _wait_first_reading(self, timeout: float = 2.0) -> None:
+        deadline = time.monotonic() + timeout
+        while self.servo.latest() is None:
+            self._check_fatal()
+            if time.monotonic() > deadline:
+                raise DeviceError(f"the OpenHaptics servo loop did not run within {timeout:g} s of hdStartScheduler")
+            time.sleep(0.002)
+
+    def check_calibration(self) -> int:
+        """One calibration check by the running servo loop (updated there when libHD asks)."""
+        self.hd.hdScheduleSynchronous(self.servo.calibration_address(), None, hdapi.HD_DEFAULT_SCHEDULER_PRIORITY)
+        self._check_fatal()
+        self.calibration = self.servo.stats()["calibration"]
+        return self.calibration
+
+    def _calibrate(self) -> None:
+        deadline = time.monotonic() + self.calibration_timeout_s
+        told = False
+        while True:
+            status = self.check_calibration()
+            if status == hdapi.HD_CALIBRATION_OK:
+                self.log.info("OpenHaptics calibration ok (%s style)", hdapi.STYLE_NAMES.get(self.calibration_style))
+                return
+            if status == hdapi.HD_CALIBRATION_NEEDS_MANUAL_INPUT and not told:
+                self.log.warning("OpenHaptics: calibration needs a person: put the stylus in the inkwell "
+                                 "(waiting up to %g s)", self.calibration_timeout_s)
+                told = True
+            if time.monotonic() > deadline:
+                what = hdapi.CALIBRATION_NAMES.get(status, f"0x{status:04x}")
+                raise DeviceError(f"the device is not calibrated after {self.calibration_timeout_s:g} s "
+                                  f"(hdCheckCalibration: {what}): put the stylus in the inkwell and start again")
+            time.sleep(0.01)
+
+    def _check_fatal(self) -> None:
+        st = self.servo.stats()
+        if st["fatal"]:
+            code = st["fatal"]
+            raise DeviceError(f"OpenHaptics servo loop: {error_name(code)} (internal code {st['fatal_internal']}, "
+                              f"{self.hd.error_string(code)})")
 
     def _on_activate(self) -> None:
-        self._cmd_mnm = (0.0, 0.0, 0.0)
-        self.hd.hdEnable(HD_FORCE_OUTPUT)
+        self._check_fatal()
+        self.servo.set_command(0.0, 0.0, 0.0)
+        self.servo.request_force_output(True)
 
     def _on_deactivate(self) -> None:
-        self._cmd_mnm = (0.0, 0.0, 0.0)
         if self.handle is not None:
-            self.hd.hdDisable(HD_FORCE_OUTPUT)
+            self.servo.set_command(0.0, 0.0, 0.0)
+            self.servo.request_force_output(False)
+        self.applied = (0.0, 0.0, 0.0)
 
     def _on_shutdown(self) -> None:
-        self._cmd_mnm = (0.0, 0.0, 0.0)
         self._release()
 
     def _release(self) -> None:
+        """Unwind whatever was done, in the vendor examples' order, each step whatever the
+        earlier ones did: forces off, scheduler stopped, callback unscheduled, device disabled."""
         hd = self.hd
         errors = []
+        steps = []
         if self.handle is not None:
-            for step in (lambda: hd.hdDisable(HD_FORCE_OUTPUT), hd.hdStopScheduler,
-                         (lambda: hd.hdUnschedule(self._sched)) if self._sched is not None else None,
-                         lambda: hd.hdDisableDevice(self.handle)):
-                if step is None:
-                    continue
-                try:
-                    step()
-                except DeviceError as exc:  # keep going: shutdown must release everything it can
-                    errors.append(str(exc))
+            self.servo.set_command(0.0, 0.0, 0.0)
+            self.servo.request_force_output(False)
+            if self._scheduler_started:
+                steps.append(("hdStopScheduler", hd.hdStopScheduler))
+            if self._sched is not None:
+                steps.append(("hdUnschedule", lambda: hd.hdUnschedule(self._sched)))
+            steps.append(("hdDisable", lambda: hd.hdDisable(hdapi.HD_FORCE_OUTPUT)))
+            steps.append(("hdDisableDevice", lambda: hd.hdDisableDevice(self.handle)))
+        for _, step in steps:
+            try:
+                step()
+            except DeviceError as exc:  # keep going: shutdown must release everything it can
+                errors.append(str(exc))
         self.handle = None
         self._sched = None
+        self._scheduler_started = False
+        self.applied = (0.0, 0.0, 0.0)
         if errors:
             raise DeviceError("; ".join(errors))
 
     # -- hot path --------------------------------------------------------------
     def read(self, now: float) -> JointReading:
-        if self._servo_error is not None and self.state is Lifecycle.ACTIVE:
-            self._fault(self._servo_error)
-        latest = self._latest
+        latest = self.servo.latest() if self.handle is not None else None
         if latest is None:
             return JointReading(now, (math.nan, math.nan, math.nan), Status.NOT_ACTIVE)
+        t, a0, a1, a2 = latest[0], latest[1], latest[2], latest[3]
+        q = self.joint_map.to_model(a0, a1, a2)
+        if self.state is Lifecycle.ACTIVE:
+            self._watch(now, t)
         if self.state is Lifecycle.FAULT:
-            return JointReading(latest[0], latest[1], Status.FAULT)
-        return JointReading(latest[0], latest[1], Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE)
+            return JointReading(t, q, Status.FAULT)
+        return JointReading(t, q, Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE)
+
+    def _watch(self, now: float, t_reading: float) -> None:
+        code, seen = self.servo.health()
+        if code:
+            reason = f"OpenHaptics {error_name(code)} ({self.hd.error_string(code)})"
+            self.log.error("%s: fatal, the side goes to its safe state", reason)
+            self._fault(reason)
+            return
+        if now - t_reading > STALE_READING_S:
+            self.log.error("OpenHaptics servo loop stalled: last reading %.0f ms old", (now - t_reading) * 1e3)
+            self._fault(f"OpenHaptics servo loop stalled ({(now - t_reading) * 1e3:.0f} ms without a reading)")
+            return
+        if seen != self._force_errors_seen:
+            self._force_errors_seen = seen
+            if now >= self._next_error_log:
+                self._next_error_log = now + 1.0
+                st = self.servo.stats()
+                counts = ", ".join(f"{error_name(c)} x{n}" for c, n in st["force_errors"].items() if n)
+                self.log.warning("OpenHaptics device errors so far: %s; libHD recovers, the torque restarts "
+                                 "from zero over %.0f ms", counts, self.recover_s * 1e3)
 
     def write(self, tau: Vec3, now: float) -> Status:
         if self.state is not Lifecycle.ACTIVE:
-            self._cmd_mnm = (0.0, 0.0, 0.0)
+            if self.handle is not None:
+                self.servo.set_command(0.0, 0.0, 0.0)
             self.applied = (0.0, 0.0, 0.0)
             return Status.FAULT if self.state is Lifecycle.FAULT else Status.NOT_ACTIVE
         clipped, status = self.saturate(tau)
         self.applied = clipped
-        self._cmd_mnm = (clipped[0] * NM_TO_MNM, clipped[1] * NM_TO_MNM, clipped[2] * NM_TO_MNM)
+        u0, u1, u2 = self.joint_map.torque_to_device(*clipped)
+        self.servo.set_command(u0 * NM_TO_MNM, u1 * NM_TO_MNM, u2 * NM_TO_MNM)
         return status
+
+    def diagnostics(self) -> dict:
+        st = self.servo_stats()
+        st["force_errors"] = {error_name(c): n for c, n in st["force_errors"].items()}
+        st["last_error"], st["fatal"] = error_name(st["last_error"]), error_name(st["fatal"])
+        st["calibration"] = hdapi.CALIBRATION_NAMES.get(st["calibration"], st["calibration"])
+        return {**st, "fault": self.last_fault}
+
+    def servo_stats(self) -> dict:
+        """The servo thread's counters (ticks, torque frames, slowest callback, errors)."""
+        st = dict(self.servo.stats())
+        st["stray_force_errors"] = self.hd.stray_force_errors
+        return st

@@ -117,4 +117,5 @@ def daemon_summary(d, now: float) -> dict:
         "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
         "pid": os.getpid(), "exception": d.exception, **d.side.summary(),
         "trace": d.recorder.summary() if d.recorder is not None else None,
+        "device_state": d.side.device.state.value, "device_diagnostics": d.side.device.diagnostics(),
     }

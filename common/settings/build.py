@@ -31,8 +31,12 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
     """The device of ``cfg.backend``; a simulated one hosts the scenario's environment."""
     if cfg.backend == "openhaptics":
         oh = cfg.openhaptics
+        from ..hal.openhaptics import JointMap
         return make_device("openhaptics", library=oh.library, device_name=oh.device_name,
-                           torque_limit=oh.torque_limit)
+                           torque_limit=oh.torque_limit,
+                           joint_map=JointMap(oh.joint_sign, oh.joint_offset, oh.elbow),
+                           watchdog_ms=oh.watchdog_ms, ramp_ms=oh.ramp_ms, recover_ms=oh.recover_ms,
+                           calibration_timeout_s=oh.calibration_timeout_s)
     me = scenario.model_error if scenario is not None else None
     plant = cfg.model.build(me.k_scale if me is not None else None)
     if cfg.role == "master":

@@ -7,6 +7,7 @@ section is read by ``common.settings.network``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,8 +42,15 @@ class SimDeviceSettings:
 @dataclass(frozen=True)
 class OpenHapticsSettings:
     library: str | None = None        # path to libHD.so; else $TELEOP_LIBHD, else the loader's search
-    device_name: str = "Default Device"
+    device_name: str | None = None    # None: HD_DEFAULT_DEVICE
     torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
+    joint_sign: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    joint_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)   # rad
+    elbow: str = "absolute"           # absolute (as libHD reports it) | relative
+    watchdog_ms: float = 20.0         # the servo ramps the torque to zero when not refreshed this long
+    ramp_ms: float = 20.0
+    recover_ms: float = 100.0         # torque back from zero over this after a device error
+    calibration_timeout_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -128,11 +136,25 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     )
     sim.done()
     oh = dev.section("openhaptics")
+    jm = oh.section("joint_map")
+    sign = jm.vector("sign", default=[1, 1, 1])
+    for i, v in enumerate(sign):
+        if v not in (1.0, -1.0):
+            raise ConfigError(path, f"device.openhaptics.joint_map.sign[{i}]", f"must be 1 or -1, got {v:g}")
+    joint_map = dict(joint_sign=sign, joint_offset=jm.vector("offset_deg", default=[0, 0, 0], maximum=180.0),
+                     elbow=jm.string("elbow", "absolute", choices=("absolute", "relative")))
+    jm.done()
+    joint_map["joint_offset"] = tuple(math.radians(v) for v in joint_map["joint_offset"])
     oh_s = OpenHapticsSettings(
         library=oh.string("library", None),
-        device_name=oh.string("device_name", "Default Device"),
+        device_name=oh.string("device_name", None),
         torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
                                maximum=MAX_TORQUE),
+        watchdog_ms=oh.number("watchdog_ms", 20.0, positive=True, maximum=200.0),
+        ramp_ms=oh.number("ramp_ms", 20.0, nonneg=True, maximum=1000.0),
+        recover_ms=oh.number("recover_ms", 100.0, nonneg=True, maximum=5000.0),
+        calibration_timeout_s=oh.number("calibration_timeout_s", 30.0, positive=True, maximum=3600.0),
+        **joint_map,
     )
     oh.done()
     dev.done()
