@@ -2,18 +2,19 @@
 # make test-fast: the same environment, the unit tier only (in memory, seconds).
 # make demo: virtual environment + project + both daemons over loopback UDP on the paper scenario -> out/demo/.
 # make study: the delay study (0 and 500 ms each way) -> out/study/report.md.
+# make compare: the schemes (paper, tdpa, wave) at 0-1000 ms with jitter and loss, on paper.yaml and wall.yaml -> out/compare/compare.md.
 # make compose: the delay experiment in two containers (DELAY_MS, default 500) -> out/compose/, exit codes checked.
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast demo study compose bench clean
+.PHONY: test test-fast demo study compare compose bench clean
 
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,sweep]'
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
 	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
@@ -32,6 +33,10 @@ demo: $(STAMP)
 
 study: $(STAMP)
 	$(VENV)/bin/teleop-study --scenario config/scenarios/paper.yaml --mode virtual --out out/study
+
+compare: $(STAMP)
+	$(VENV)/bin/teleop-study --schemes paper,tdpa,wave --scenarios config/scenarios/paper.yaml,config/scenarios/wall.yaml \
+	  --delays 0,100,250,500,1000 --jitter-ms 5 --loss 0.01 --out out/compare
 
 COMPOSE ?= $(shell docker compose version >/dev/null 2>&1 && echo "docker compose" || echo docker-compose)
 DELAY_MS ?= 500

@@ -5,6 +5,17 @@ control:
   kp: [400, 400, 400]         # Kp of eq 25, 1/s^2 (positive)
   kd: [40, 40, 40]            # Kd of eq 25, 1/s (positive)
   threshold_deg: [3, 7, 7]    # epsilon of eq 25 per joint, degrees (paper: about [3, 7, 7])
+  scheme: paper               # paper (eqs 24-25) | tdpa | wave; both sides must agree (docs/schemes.md)
+  tdpa:                       # time-domain passivity: observers, passivity controllers, drift compensation
+    passivity_control: true   # false: the observers only watch
+    drift_compensation: true  # the slave's reference walks back to the master's position with spare energy
+    drift_gain: 2.0           # 1/s
+    drift_max_speed: 0.5      # rad/s
+  wave:                       # wave variables (Niemeyer & Slotine 2004)
+    impedance: [0.1, 0.1, 0.05]   # b per joint, N*m*s/rad (the same on both sides)
+    filter_hz: 15             # low-pass of the incoming waves
+    drift_correction: true    # correct the slave toward the master's position, never adding wave energy
+    drift_gain: 2.0           # 1/s
 
 estimator:
   bandwidth_hz: 20            # tracking-filter bandwidth for q', q'' (docs/control.md)

@@ -108,3 +108,21 @@ def start_pair_through(relay: Relay, out: Path, *args: str, master_args=(), slav
     s = start("slave", out, relay.to_master_port, relay.sport, *args, *slave_args)
     m = start("master", out, relay.mport, relay.to_slave_port, *args, *master_args)
     return m, s
+
+
+def run_on_a_terminal(cmd, timeout: float = 60) -> tuple[int, str]:
+    """Run ``cmd`` with a pseudo-terminal as its stdout and stderr: (exit code, what it printed)."""
+    import pty
+    master, slave = pty.openpty()
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL)
+    os.close(slave)
+    out = b""
+    try:
+        while True:
+            chunk = os.read(master, 65536)
+            if not chunk:
+                break
+            out += chunk
+    except OSError:  # the terminal closed with the process
+        pass
+    return p.wait(timeout=timeout), out.decode(errors="replace")

@@ -68,7 +68,12 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
     """A config that sets every key of docs/config.md for ``role``, each to a working value."""
     cfg = {
         "rate_hz": 1600,
-        "control": {"kp": [400, 400, 400], "kd": [40, 40, 40], "hold_damping": [0.01, 0.01, 0.005]},
+        "control": {"kp": [400, 400, 400], "kd": [40, 40, 40], "hold_damping": [0.01, 0.01, 0.005],
+                    "scheme": "paper",
+                    "tdpa": {"passivity_control": True, "drift_compensation": True, "drift_gain": 2.0,
+                             "drift_max_speed": 0.5},
+                    "wave": {"impedance": [0.1, 0.1, 0.05], "filter_hz": 15, "drift_correction": True,
+                             "drift_gain": 2.0}},
         "estimator": {"bandwidth_hz": 20},
         "model": {"constants": "public_copy" if role == "slave" else "paper", "coriolis": "christoffel"},
         "device": {"backend": "simulated",
@@ -129,7 +134,8 @@ def files(tmp_path_factory):
 def test_the_daemons_run_with_every_flag_and_every_key(files):
     tmp, f = files
     mport, sport = free_udp_port(), free_udp_port()
-    common = ["--scenario", str(f["scenario"]), "--rate-hz", "1600", "--duration", "2.5", "--log-level", "INFO"]
+    common = ["--scenario", str(f["scenario"]), "--rate-hz", "1600", "--duration", "2.5", "--log-level", "INFO",
+              "--scheme", "tdpa"]
     s = popen("teleop-slave", ["--config", str(f["slave"]), "--listen", f"127.0.0.1:{sport}",
                                "--peer", f"127.0.0.1:{mport}", "--record", str(tmp / "slave.csv"),
                                "--summary-json", str(tmp / "slave.json"), "--status-file", str(tmp / "slave.status"),
@@ -184,11 +190,14 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
         (tmp_path / f"{m}.yaml").write_text(yaml.safe_dump(cfg))
     cfgs = ["--master-config", str(tmp_path / "master.yaml"), "--slave-config", str(tmp_path / "slave.yaml")]
     r = run("teleop-experiment", ["--scenario", str(f["scenario"]), "--delay-ms", "100", "--mode", "virtual",
-                                  "--out", str(tmp_path / "v"), "--quiet", "--no-figures",
+                                  "--out", str(tmp_path / "v"), "--quiet", "--no-figures", "--scheme", "wave",
                                   "--record", str(tmp_path / "v.mcap"), *cfgs])
     assert r.returncode == 0, r.stderr
     sv = json.loads((tmp_path / "v" / "summary.json").read_text())
     assert sv["delay_ms_each_way"] == 100 and not (tmp_path / "v" / "joint1.png").exists()
+    assert sv["scheme"]["name"] == "wave" and "energy_generated_j" in sv["scheme"]
+    header = (tmp_path / "v" / "trace.csv").read_text().splitlines()[0].split(",")
+    assert header[-5:] == ["energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3"]
     assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
     r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
@@ -203,9 +212,19 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     r = run("teleop-plot", [str(tmp_path / "rt")])
     assert r.returncode == 0 and all((tmp_path / "rt" / f"joint{j}.png").exists() for j in (1, 2, 3))
     r = run("teleop-study", ["--scenario", str(f["scenario"]), "--mode", "virtual", "--out", str(tmp_path / "st"),
-                             "--delays", "0,100", "--compare-gravity", *cfgs])
+                             "--delays", "0,100", "--compare-gravity", "--scheme", "paper", *cfgs])
     assert r.returncode == 0, r.stderr
     assert "t_e per episode" in (tmp_path / "st" / "report.md").read_text()
+    r = run("teleop-study", ["--schemes", "paper,tdpa,wave", "--scenarios", f"{f['scenario']},{SHORT}",
+                             "--delays", "0,100", "--jitter-ms", "2", "--loss", "0.01", "--workers", "2",
+                             "--out", str(tmp_path / "cmp"), *cfgs])
+    assert r.returncode == 0, r.stderr
+    cmp = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert len(cmp) == 12 and {c["scheme"] for c in cmp} == {"paper", "tdpa", "wave"}
+    assert all(c["jitter_ms"] == (2.0 if c["delay_ms"] else 0.0) and c["loss"] == 0.01 for c in cmp)
+    text = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "`tdpa`: both observers stay >= 0" in text
+    assert all((tmp_path / "cmp" / f"{n}_vs_delay.png").exists() for n in ("every_key", "contact_short"))
 
 
 def test_the_doctor_with_every_flag(files, tmp_path):
@@ -244,12 +263,44 @@ def test_the_doctor_with_every_flag(files, tmp_path):
     assert r.returncode == 2 and "device.openhaptics.watchdog_ms" in r.stderr and str(bad) in r.stderr
 
 
-# flags of other programs that the docs name (dockerd's real-time budget)
-OTHER_PROGRAMS = {"--cpu-rt-runtime"}
+def test_the_sweep_with_every_flag(tmp_path):
+    """teleop-sweep on a real Dask cluster (Dask's own scheduler and worker commands), every
+    flag given; tests/test_sweep.py has the backends compared and the failure cases."""
+    port = free_tcp_port()
+    dask = str(BIN / "dask")
+    log = open(tmp_path / "cluster.log", "w")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)]
+    time.sleep(1.0)
+    procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nworkers", "1", "--nthreads", "1",
+                                   "--no-dashboard"], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT))
+    try:
+        (tmp_path / "g.yaml").write_text("base: tests/scenarios/contact_short.yaml\nduration_s: 2\n"
+                                         "master_config: config/master.yaml\nslave_config: config/slave.yaml\n"
+                                         "grid:\n  delay_ms: [0, 50]\n  jitter_ms: [1]\n  loss: [0.01]\n  seed: [3]\n"
+                                         "  control.kp: [[400, 400, 400]]\n  slave.control.kd: [[40, 40, 40]]\n"
+                                         "  obstacles.0.stiffness: [4.0]\n")
+        r = run("teleop-sweep", ["--grid", str(tmp_path / "g.yaml"), "--out", str(tmp_path / "out"), "--backend",
+                                 "dask", "--scheduler", f"tcp://127.0.0.1:{port}", "--workers", "1", "--quiet",
+                                 "--no-figures"], timeout=180)
+        assert r.returncode == 0, r.stderr + (tmp_path / "cluster.log").read_text()[-2000:]
+        rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
+        assert len(rows) == 3 and rows[0].startswith("delay_ms,jitter_ms,loss,seed,control.kp,slave.control.kd,")
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=15)
+
+
+# flags of other programs that the docs name: dockerd's real-time budget; Dask's scheduler and
+# worker commands (run for real by test_the_sweep_with_every_flag and tests/test_sweep.py)
+OTHER_PROGRAMS = {"--cpu-rt-runtime", "--host", "--port", "--nworkers", "--nthreads"}
 
 
 def _documented_flags() -> set[str]:
-    text = "".join((ROOT / p).read_text() for p in ("README.md", "docs/config.md", "docs/openhaptics.md"))
+    text = "".join((ROOT / p).read_text() for p in ("README.md", "docs/config.md", "docs/openhaptics.md",
+                                                    "docs/sweep.md", "docs/schemes.md"))
     return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)) - OTHER_PROGRAMS
 
 
@@ -264,13 +315,14 @@ def _documented_keys() -> set[str]:
 
 def _parser_flags() -> dict[str, set[str]]:
     from common.experiments.cli import build_parser as experiment
+    from common.experiments.sweep import build_parser as sweep
     from common.runtime.doctor import build_parser as doctor
     from common.experiments.study import build_parser as study
     from common.settings.cli import build_parser as daemon
     out = {}
     # both daemons have one parser (common.settings.cli): its flags count as run when either daemon runs them
     for prog, p in (("daemons", daemon("master")), ("teleop-experiment", experiment()), ("teleop-study", study()),
-                      ("teleop-doctor", doctor())):
+                      ("teleop-doctor", doctor()), ("teleop-sweep", sweep())):
         out[prog] = {o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"}
     return out
 

@@ -163,7 +163,9 @@ def test_a_disk_that_fills_during_the_run_shows_as_lost_rows(tmp_path):
         assert r.returncode == 0, r.stderr
         s = summary(tmp_path, "slave")
         tr = s["trace"]
-        written = len(read_csv(mnt / "slave.csv")[1]) if (mnt / "slave.csv").exists() else 0
+        # the rows that reached the disk whole (the write that hit the full disk may have cut one)
+        text = (mnt / "slave.csv").read_text() if (mnt / "slave.csv").exists() else ""
+        written = max(0, text.count("\n") - 1)
         assert tr["lost_on_disk"] > 0 and tr["write_error"]
         assert written + tr["lost_on_disk"] + tr["dropped_in_loop"] >= tr["rows"] - 1300  # a batch or two
         assert "cannot write the trace" in r.stderr

@@ -58,11 +58,11 @@ def test_state_and_errors_round_trip_with_answer_matching():
 def test_datagram_is_small_and_self_contained():
     m = Endpoint("master")
     d = m.encode_state(state(1), 0.0)
-    assert len(d) < 128
+    assert len(d) < 200
     assert d[-4:] == crc(d[:-4])  # integrity without a key: CRC-32 of the body
     fields = fields_of(d)
-    assert VERSION == 2 and fields[:2] == [VERSION, STATE] and fields[2] == m.session and fields[3] == 0 and fields[4] == 1
-    assert len(fields) == 16
+    assert VERSION == 3 and fields[:2] == [VERSION, STATE] and fields[2] == m.session and fields[3] == 0 and fields[4] == 1
+    assert len(fields) == 23 and fields[-1] == 0  # ... energy[3], wave[3], the scheme's code
 
 
 def test_stale_and_duplicate_datagrams_are_dropped_and_counted():
@@ -79,9 +79,14 @@ def test_stale_and_duplicate_datagrams_are_dropped_and_counted():
 
 @pytest.mark.parametrize("mutate, reason", [
     (lambda f: f.__setitem__(0, 1), "version"),  # a version-1 peer
-    (lambda f: f.__setitem__(0, 3), "version"),
+    (lambda f: f.__setitem__(0, 2), "version"),  # a version-2 peer (no energy, no scheme)
     (lambda f: f.__setitem__(1, 9), "type"),
-    (lambda f: f.pop(), "shape"),  # 15 elements: not an array header a valid datagram has
+    (lambda f: f.pop(), "length"),
+    (lambda f: f.__setitem__(22, 1), "scheme_mismatch"),  # a peer running tdpa
+    (lambda f: f.__setitem__(22, 7), "implausible_scheme"),
+    (lambda f: f.__setitem__(16, -1.0), "implausible_energy"),
+    (lambda f: f.__setitem__(19, 1e9), "implausible_wave"),
+    (lambda f: f.__setitem__(22, 0.0), "payload"),
     (lambda f: f.__setitem__(1, HELLO), "length"),
     (lambda f: f.__setitem__(2, "x"), "header_field"),
     (lambda f: f.__setitem__(2, 0), "header_field"),
@@ -99,7 +104,7 @@ def test_stale_and_duplicate_datagrams_are_dropped_and_counted():
     (lambda f: f.__setitem__(12, 1e4), "implausible_velocity"),
     (lambda f: f.__setitem__(15, -1e5), "implausible_acceleration"),
     (lambda f: f.__setitem__(3, 12345), "unbound"),
-    (lambda f: f.__setitem__(1, ERRORS) or f.append(0), "wrong_direction"),
+    (lambda f: f.__setitem__(1, ERRORS) or f.insert(16, 0), "wrong_direction"),
 ])
 def test_malformed_datagrams_are_rejected_with_their_reason(mutate, reason):
     m, s = pair()
@@ -119,7 +124,7 @@ def test_junk_oversize_and_empty_are_rejected():
                          (msgpack.packb("x" * 10), "shape"), (b"\x97\xc1", "integrity"),
                          (seal(b"\x97\xc1"), "not_msgpack"), (b"\xdc\x00\x10" + b"\xc1" * 16, "integrity"),
                          (seal(b"\xdc\x00\x10" + b"\xc1" * 16), "not_msgpack"),
-                         (seal(msgpack.packb([2, 2, 1, 0, 1, 0.0, 0] + [0.0] * 9) + b"\x00"), "not_msgpack")):
+                         (seal(msgpack.packb([3, 2, 1, 0, 1, 0.0, 0] + [0.0] * 15 + [0]) + b"\x00"), "not_msgpack")):
         assert s.receive_datagram(data, 0.0) == [Rejected(reason)], data
     assert s.counters.rx_rejected == 11 and s.counters.rx == 11
 
@@ -142,7 +147,7 @@ def test_float32_is_refused_where_the_format_says_float64():
     f[5] = 1.5  # t_send float64, payload float32
     head = msgpack.packb(f[:7])[1:]
     tail = b"".join(msgpack.packb(x, use_single_float=True) for x in f[7:])
-    assert s.receive_datagram(seal(b"\xdc\x00\x10" + head + tail), 0.0) == [Rejected("payload")]
+    assert s.receive_datagram(seal(b"\xdc\x00\x17" + head + tail), 0.0) == [Rejected("payload")]
 
 
 def test_a_seq_far_ahead_is_refused_and_does_not_poison_the_window():

@@ -2,8 +2,8 @@
 the progress bar on a terminal and plain lines in a pipe."""
 
 import json
+import re
 import os
-import pty
 import signal
 import socket
 import subprocess
@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from daemons import ROOT, free_udp_port, start, wait
+from daemons import ROOT, free_udp_port, run_on_a_terminal, start, wait
 
 pytestmark = pytest.mark.integration
 
@@ -76,6 +76,20 @@ def test_the_experiment_records_the_merged_run_as_ros2_messages(tmp_path):
                 assert np.allclose(p, tip_position(*last[role]), atol=1e-12)
                 checked += 1
     assert checked >= 2 * ticks // 32 and counts["/master/robot_description"] == 1
+    # the obstacles in 3D: contact_short.yaml's joint-1 wall as a box and its label, once
+    assert counts["/scene"] == 1
+    with open(tmp_path / "x.mcap", "rb") as f:
+        scene = [m for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            topics=["/scene"])][0]
+    cube, label = scene.markers
+    assert (cube.type, label.type, cube.header.frame_id) == (1, 9, "slave/base_link")
+    assert label.text == "joint 1 wall at 8 deg (upper)" and 0.0 < cube.color.a < 1.0
+    # the shipped Foxglove layout is the generated one, and every topic it names is in the file
+    from common.runtime.foxglove_layout import layout_json
+    shipped = (ROOT / "docs" / "foxglove-layout.json").read_text()
+    assert shipped == layout_json()
+    named = set(re.findall(r'"(?:value|topic)": "(/[a-z_/]+)', shipped)) | set(re.findall(r'"(/[a-z_/]+)": \{', shipped))
+    assert named and named <= set(counts), named - set(counts)
     # and teleop-plot draws the figures from it
     r = subprocess.run([str(BIN / "teleop-plot"), str(tmp_path / "x.mcap")], cwd=ROOT, capture_output=True, text=True)
     assert r.returncode == 0 and (tmp_path / "joint1.png").stat().st_size > 10000
@@ -116,7 +130,7 @@ def test_a_websocket_client_on_the_foxglove_port_gets_the_server_the_channels_an
 
     import websockets
     port = _free_tcp_port()
-    d = start("slave", tmp_path, free_udp_port(), free_udp_port(), "--scenario", "config/scenarios/free.yaml",
+    d = start("slave", tmp_path, free_udp_port(), free_udp_port(), "--scenario", SHORT,
               "--duration", "6", "--foxglove-port", str(port))
 
     async def client():
@@ -146,30 +160,14 @@ def test_a_websocket_client_on_the_foxglove_port_gets_the_server_the_channels_an
     assert ops[:2] == ["serverInfo", "advertise"]
     assert {t: (c["encoding"], c["schemaName"]) for t, c in chans.items()} == {
         "/slave/joint_states": ("cdr", "sensor_msgs/msg/JointState"),
-        "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus"), "/tf": ("cdr", "tf2_msgs/msg/TFMessage")}
+        "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus"), "/tf": ("cdr", "tf2_msgs/msg/TFMessage"),
+        "/scene": ("cdr", "visualization_msgs/msg/MarkerArray")}
     assert wait(d, 30) == 0
-
-
-def _run_on_a_terminal(cmd) -> str:
-    master, slave = pty.openpty()
-    p = subprocess.Popen(cmd, cwd=ROOT, stdout=slave, stderr=slave, stdin=subprocess.DEVNULL)
-    os.close(slave)
-    out = b""
-    try:
-        while True:
-            chunk = os.read(master, 65536)
-            if not chunk:
-                break
-            out += chunk
-    except OSError:
-        pass
-    p.wait(timeout=60)
-    return out.decode(errors="replace")
 
 
 def test_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path):
     cmd = [str(BIN / "teleop-experiment"), "--scenario", SHORT, "--out", str(tmp_path), "--no-figures"]
-    tty = _run_on_a_terminal(cmd)
-    assert "5.0/5.0 s simulated" in tty and "100%" in tty
+    rc, tty = run_on_a_terminal(cmd)
+    assert rc == 0 and "5.0/5.0 s simulated" in tty and "100%" in tty
     pipe = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert pipe.returncode == 0 and "simulated" not in pipe.stderr and "\r" not in pipe.stderr

@@ -37,7 +37,7 @@ def test_every_message_of_a_virtual_run_crosses_the_encoder_and_the_decoder(monk
     assert math.isclose(w["datagrams_per_tick"], seen["datagrams"] / n, abs_tol=1e-3)
     assert w["master_rx_rejected"] == w["slave_rx_rejected"] == 0
     assert w["slave_rx_accepted"] >= n - d and w["master_rx_accepted"] >= n - 2 * d
-    assert 90 * seen["datagrams"] < seen["bytes"] < 140 * seen["datagrams"]
+    assert 150 * seen["datagrams"] < seen["bytes"] < 200 * seen["datagrams"]
 
 
 def test_a_corrupted_datagram_in_a_virtual_run_is_refused_by_the_same_checks_as_on_the_wire(monkeypatch):

@@ -15,7 +15,8 @@ from common.model import kernels
 
 NAMED = {"size", "shape", "version", "integrity", "mac", "not_msgpack", "type", "length", "header_field", "payload",
          "wrong_direction", "unbound", "seq_jump", "stale", "duplicate", "too_old", "implausible_position",
-         "implausible_velocity", "implausible_acceleration", "implausible_status"}
+         "implausible_velocity", "implausible_acceleration", "implausible_status", "implausible_energy",
+         "implausible_wave", "implausible_scheme", "scheme_mismatch"}
 
 
 def captured(key=None):
@@ -70,10 +71,10 @@ def test_the_compiled_decoder_equals_the_reference(datagram, mutation, keep_trai
 @pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here")
 @settings(max_examples=1000, deadline=None)
 @given(st.lists(st.one_of(st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=True, allow_infinity=True)),
-                min_size=0, max_size=20), st.booleans())
+                min_size=0, max_size=26), st.booleans())
 def test_the_compiled_decoder_equals_the_reference_on_any_array_of_numbers(values, single):
     try:
-        body = msgpack.packb([2, 2 + len(values) % 2, 1, 0, 1, 0.5, 0] + values, use_single_float=single)
+        body = msgpack.packb([wire.VERSION, 2 + len(values) % 2, 1, 0, 1, 0.5, 0] + values, use_single_float=single)
     except OverflowError:  # (a float64 that float32 cannot hold)
         return
     for bounds in (None, BOUNDS):
@@ -86,9 +87,10 @@ def _plausible(ev):
     b = Bounds()
     if isinstance(ev, StateReceived):
         m = ev.msg
-        return b.state((*m.q, *m.qd, *m.qdd)) is None and all(math.isfinite(x) for x in (*m.q, *m.qd, *m.qdd))
+        return b.state((*m.q, *m.qd, *m.qdd, *m.energy, *m.wave, 0)) is None and \
+            all(math.isfinite(x) for x in (*m.q, *m.qd, *m.qdd, *m.energy, *m.wave))
     m = ev.msg
-    return b.errors((*m.e, *m.ed, *m.edd, m.status)) is None
+    return b.errors((*m.e, *m.ed, *m.edd, m.status, *m.energy, *m.wave, 0)) is None
 
 
 @pytest.mark.slow

@@ -15,9 +15,11 @@ from ..model.dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
 from .messages import MasterState, SlaveErrors, new as _new
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
+from . import coupling
+from .coupling import HISTORY, clip3
+from .schemes import PortObserver, SchemeSettings
 
 Vec3 = tuple[float, float, float]
-HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
 
 
 def finite3(v: Vec3) -> bool:
@@ -44,8 +46,18 @@ class SlaveCore:
     """Slave: eq 24 on the latest master state, inside the safety states of ``common.safety``."""
 
     def __init__(self, model: PhantomOmni, gains: Gains, bandwidth_hz: float,
-                 hold_damping: Vec3 = (0.01, 0.01, 0.005), safety: SafetySettings | None = None) -> None:
+                 hold_damping: Vec3 = (0.01, 0.01, 0.005), safety: SafetySettings | None = None,
+                 scheme: SchemeSettings | None = None, torque_limit: Vec3 | None = None) -> None:
         self.model = model
+        self.gains = gains
+        self.scheme = scheme or SchemeSettings()
+        self.torque_limit = torque_limit
+        self.observer = PortObserver()
+        self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's v'/v this tick (tdpa)
+        self._r: list[float] | None = None    # tdpa: the reference integrated from v'; wave: x_sd
+        self._f_prev = [0.0, 0.0, 0.0]        # the slave-port force of the last tick (beyond gravity)
+        self._u_f = [0.0, 0.0, 0.0]           # wave: the filtered incoming wave
+        self._v_out: Vec3 = ZERO3             # wave: the wave sent back
         self.law = SlaveLaw(model, gains)
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.hold_damping = hold_damping
@@ -85,12 +97,16 @@ class SlaveCore:
                 self._resume_offset = (t[0] - h[0], t[1] - h[1], t[2] - h[2])
             self.mode = new
 
+    def energy_observer(self) -> float:
+        return self.observer.total()
+
     def on_state(self, msg: MasterState, now: float) -> bool:
         """Take a master state; older than the one held means stale: dropped, counted."""
         if self.latest is not None and msg.seq <= self.latest.seq:
             self.stale += 1
             return False
         self.latest = msg
+        self.observer.take_peer(msg.energy)
         return True
 
     def link_lost(self, now: float) -> None:
@@ -100,6 +116,7 @@ class SlaveCore:
         the hold torque over ``ramp_s`` (a bounded torque rate), so a burst of loss is no
         torque step.  A limit or fault trip (``trip``) holds at once."""
         self.latest = None
+        self._r = None
         if self.mode in (SlaveMode.TRACKING, SlaveMode.RESUMING) and self._tau is not None:
             self._soft_from = self._tau
             self._t_soft = now
@@ -157,18 +174,35 @@ class SlaveCore:
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             self.e = out.e
             self.seq += 1
-            return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
+            self._r = None
+            return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
+                                            self.observer.energy(), ZERO3))
         self.limit_reason = None
         self._event("state", now)
+        name = self.scheme.name
         if self.mode is SlaveMode.TRACKING:
-            out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
-            tau = out.tau
+            if name == "paper":
+                out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+                tau = out.tau
+                obs, f = self.observer, self._f_prev
+                for i in range(3):  # observed only
+                    obs.account(i, f[i] * m.qd[i], dt)
+                g = gravity3(self.model.params.k, qs[1], qs[2])
+                tc = clip3(tau, self.torque_limit)  # what the device applies
+                self._f_prev = [tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]]
+            elif name == "tdpa":
+                tau, out = coupling.slave_tdpa(self, dt, m, qs, qsd, qsdd)
+            else:
+                tau, out = coupling.slave_wave(self, dt, m, qs, qsd, qsdd)
         else:
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
+            self._f_prev = [0.0, 0.0, 0.0]
+            self._v_out = ZERO3
         self._tau = tau
         self.e = out.e
         self.seq += 1
-        return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode)))
+        return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
+                                        self.observer.energy(), self._v_out))
 
     def _resume(self, now: float, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
         """Walk a reference from the slave's pose to the master's; blend the torque in.
@@ -214,8 +248,19 @@ class MasterCore:
 
     def __init__(self, model: PhantomOmni, gains: Gains, thresholds: Thresholds, bandwidth_hz: float,
                  slave_accel: str = "zero", safety: SafetySettings | None = None,
-                 gravity_compensation: str = "thresholded") -> None:
+                 gravity_compensation: str = "thresholded", scheme: SchemeSettings | None = None,
+                 torque_limit: Vec3 | None = None) -> None:
         self.law = MasterLaw(model, gains, thresholds, slave_accel, gravity_compensation)
+        self.scheme = scheme or SchemeSettings()
+        self.torque_limit = torque_limit
+        self.observer = PortObserver()
+        self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's F'/F this tick (tdpa)
+        # paper with thresholded gravity: N̂ only on the active joints; the others always carry it
+        self._gravity_always = self.scheme.name != "paper" or gravity_compensation == "always"
+        self._q_hist: list[Vec3 | None] = [None] * HISTORY
+        self._qd_hist: list[Vec3 | None] = [None] * HISTORY
+        self._v_f = [0.0, 0.0, 0.0]   # wave: the filtered returning wave
+        self._t_prev: float | None = None
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.safety = safety or SafetySettings()
         self.seq = 0
@@ -258,16 +303,25 @@ class MasterCore:
             self.unmatched += 1
             return False
         self.latest = msg
+        self.observer.take_peer(msg.energy)
         self._event("link_up", now)
         return True
+
+    def energy_observer(self) -> float:
+        return self.observer.total()
 
     def step(self, now: float, q: Vec3) -> tuple[Vec3, MasterState]:
         self.last = est = self.estimator.update(q, now)
         qm, qmd, qmdd = est
+        dt = now - self._t_prev if self._t_prev is not None else 0.0
+        self._t_prev = now
         err = self.latest
+        g = gravity3(self.law.model.params.k, qm[1], qm[2])
+        paper = self.scheme.name == "paper"
+        g_part = g if self._gravity_always else ZERO3
         if err is None or err.status != SlaveMode.TRACKING:
             # no feedback; with gravity_compensation "always" the stylus's weight stays carried
-            tau = gravity3(self.law.model.params.k, qm[1], qm[2]) if self.law._always_n else ZERO3
+            tau = g_part
             self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3
             self.active = (False, False, False)
             self._t_link_up = math.inf  # the ramp starts when the slave tracks again, not at link-up
@@ -283,15 +337,31 @@ class MasterCore:
             if self._t_link_up == math.inf:
                 self._t_link_up = now
                 self._ramp_from = self._tau  # zero, or what a fade-out had left: no step either way
-            qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
-            out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
-            tau, self.e, self.active = out.tau, out.e, out.active
+            if paper:
+                qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
+                out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
+                tau, self.e, self.active = out.tau, out.e, out.active
+                if not self._gravity_always:
+                    act = out.active
+                    g_part = (g[0] if act[0] else 0.0, g[1] if act[1] else 0.0, g[2] if act[2] else 0.0)
+            else:
+                c, self.e = coupling.master_coupling(self, qm, qmd, err, dt)
+                tau = (g[0] + c[0], g[1] + c[1], g[2] + c[2])
+                self.active = (True, True, True)
             alpha = (now - self._t_link_up) / self.safety.ramp_s
             if alpha < 1.0:
                 a = max(0.0, alpha)
                 f = self._ramp_from
                 tau = (f[0] + a * (tau[0] - f[0]), f[1] + a * (tau[1] - f[1]), f[2] + a * (tau[2] - f[2]))
+        # the observers count what the device can apply (its torque limits); the paper's
+        # scheme is only observed: its torque goes out as eq 25 gives it (the device clips)
+        applied, wave = coupling.master_passivity(self, clip3(tau, self.torque_limit), g_part, qmd, dt)
+        if not paper:
+            tau = applied
         self._tau = tau
         self.seq += 1
-        self._qdd_hist[self.seq % HISTORY] = qmdd
-        return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd))
+        h = self.seq % HISTORY
+        self._qdd_hist[h] = qmdd
+        self._q_hist[h] = qm
+        self._qd_hist[h] = qmd
+        return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd, self.observer.energy(), wave))

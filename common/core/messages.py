@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 Vec3 = tuple[float, float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 # Named tuples built on the hot path go through ``new`` (tuple.__new__, what namedtuple's
 # _make does): the generated __new__ is a Python-level call and costs twice as much.
@@ -28,6 +29,11 @@ class MasterState(NamedTuple):
     """theta_m', rad/s (estimated)."""
     qdd: Vec3
     """theta_m'', rad/s^2 (estimated)."""
+    energy: Vec3 = ZERO3
+    """E_in of the master port per joint, J: the energy the master has put into the
+    channel so far (every scheme; common.core.schemes)."""
+    wave: Vec3 = ZERO3
+    """The wave variable u_m per joint, sqrt(W) (scheme wave only; else zero)."""
 
 
 class SlaveErrors(NamedTuple):
@@ -47,3 +53,7 @@ class SlaveErrors(NamedTuple):
     """e_s'', rad/s^2."""
     status: int = 0
     """Slave status code (0 = tracking; see common.teleop.SlaveMode)."""
+    energy: Vec3 = ZERO3
+    """E_in of the slave port per joint, J (every scheme)."""
+    wave: Vec3 = ZERO3
+    """The wave variable v_s per joint (scheme wave only; else zero)."""

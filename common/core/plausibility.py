@@ -19,6 +19,9 @@ RANGE_MARGIN = 0.2          # rad
 MAX_SPEED = 30.0            # rad/s: far above a hand's flick (a few rad/s); the slave holds at 8
 MAX_ACCEL = 5000.0          # rad/s^2: the estimator's output under a hard impact stays well below
 STATUSES = (0, 1, 2, 3)     # SlaveMode values
+MAX_ENERGY = 1.0e6          # J: an Omni's motors (< 1 W) would need some 12 days to put this in
+MAX_WAVE = 1.0e3            # sqrt(W): |u| = |F + b v| / sqrt(2 b), far above any b, F, v of a Phantom Omni
+SCHEME_CODES = (0, 1, 2)    # common.core.schemes.SCHEMES
 
 
 @dataclass(frozen=True)
@@ -36,12 +39,26 @@ class Bounds:
         # an error e = q_m - q_s spans at most the widened range of its joint
         object.__setattr__(self, "_e", tuple(h - lo_ for lo_, h in zip(lo, hi)))
         # the same bounds for the compiled decoder (common/model/_wire.c): q lo[3], q hi[3],
-        # speed, acceleration, e span[3], error speed, error acceleration
+        # speed, acceleration, e span[3], error speed, error acceleration, energy, wave
         object.__setattr__(self, "packed", struct.pack(
-            "13d", *lo, *hi, self.max_speed, self.max_accel, *self._e, 2.0 * self.max_speed, 2.0 * self.max_accel))
+            "15d", *lo, *hi, self.max_speed, self.max_accel, *self._e, 2.0 * self.max_speed, 2.0 * self.max_accel,
+            MAX_ENERGY, MAX_WAVE))
+
+    @staticmethod
+    def _extension(p, first: int) -> str | None:
+        """energy[3], wave[3] from ``first``, then the scheme code."""
+        e1, e2, e3, w1, w2, w3 = p[first:first + 6]
+        if not (0.0 <= e1 <= MAX_ENERGY and 0.0 <= e2 <= MAX_ENERGY and 0.0 <= e3 <= MAX_ENERGY):
+            return "implausible_energy"
+        if not (-MAX_WAVE <= w1 <= MAX_WAVE and -MAX_WAVE <= w2 <= MAX_WAVE and -MAX_WAVE <= w3 <= MAX_WAVE):
+            return "implausible_wave"
+        if p[first + 6] not in SCHEME_CODES:
+            return "implausible_scheme"
+        return None
 
     def state(self, p) -> str | None:
-        """``p``: q1..3, qd1..3, qdd1..3 of a STATE.  None if believable, else why not."""
+        """``p``: q1..3, qd1..3, qdd1..3, energy1..3, wave1..3, scheme of a STATE.  None if
+        believable, else why not."""
         lo1, lo2, lo3, hi1, hi2, hi3 = self._q
         if not (lo1 <= p[0] <= hi1 and lo2 <= p[1] <= hi2 and lo3 <= p[2] <= hi3):
             return "implausible_position"
@@ -50,10 +67,10 @@ class Bounds:
             return "implausible_velocity"
         if not (-a <= p[6] <= a and -a <= p[7] <= a and -a <= p[8] <= a):
             return "implausible_acceleration"
-        return None
+        return self._extension(p, 9)
 
     def errors(self, p) -> str | None:
-        """``p``: e1..3, ed1..3, edd1..3, status of an ERRORS."""
+        """``p``: e1..3, ed1..3, edd1..3, status, energy1..3, wave1..3, scheme of an ERRORS."""
         s1, s2, s3 = self._e
         if not (-s1 <= p[0] <= s1 and -s2 <= p[1] <= s2 and -s3 <= p[2] <= s3):
             return "implausible_position"
@@ -64,4 +81,4 @@ class Bounds:
             return "implausible_acceleration"
         if p[9] not in STATUSES:
             return "implausible_status"
-        return None
+        return self._extension(p, 10)

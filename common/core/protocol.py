@@ -131,9 +131,10 @@ class Endpoint:
 
     def __init__(self, role: str, session: int | None = None, link_timeout_s: float = 0.025,
                  key: bytes | None = None, max_age_s: float | None = None,
-                 hello_interval_s: float = 0.1, bounds: Bounds | None = None) -> None:
+                 hello_interval_s: float = 0.1, bounds: Bounds | None = None, scheme: int = 0) -> None:
         if role not in ("master", "slave"):
             raise ValueError(role)
+        self.scheme = int(scheme)  # common.core.schemes.SCHEME_CODES: data of another scheme is refused
         if key is not None and len(key) < 16:
             raise ValueError("a key needs at least 16 bytes")
         self.role = role
@@ -205,7 +206,7 @@ class Endpoint:
         n = len(data)
         if n == 0 or n > MAX_DATAGRAM:
             return [self._reject("size")]
-        # every valid body starts with a msgpack array header of 7 (fixarray) or 16-17
+        # every valid body starts with a msgpack array header of 7 (fixarray) or 23-24
         # (array16) elements: refusing anything else here costs a byte compare, which keeps
         # a flood of junk from delaying the real datagrams queued behind it
         if data[0] not in FIRST_BYTES:
@@ -252,6 +253,9 @@ class Endpoint:
             return events
         if not bound:
             return [self._reject("unbound")]
+        if payload[-1] != self.scheme:
+            # a peer running another bilateral scheme: nothing it sends can be used here
+            return [self._reject("scheme_mismatch")]
         if session != self.peer_session:
             # it knows our session: our peer, restarted; its seq is the new window's base
             events.append(self._new_peer_session(session, now))
@@ -275,10 +279,12 @@ class Endpoint:
         p = payload
         if mtype == STATE:
             events.append(_new(StateReceived, (_new(MasterState, (seq, t_send, (p[0], p[1], p[2]), (p[3], p[4], p[5]),
-                                                                  (p[6], p[7], p[8]))), now - t_send)))
+                                                                  (p[6], p[7], p[8]), (p[9], p[10], p[11]),
+                                                                  (p[12], p[13], p[14]))), now - t_send)))
         else:
             events.append(_new(ErrorsReceived, (_new(SlaveErrors, (seq, t_send, answers, (p[0], p[1], p[2]),
-                                                                   (p[3], p[4], p[5]), (p[6], p[7], p[8]), p[9])),
+                                                                   (p[3], p[4], p[5]), (p[6], p[7], p[8]), p[9],
+                                                                   (p[10], p[11], p[12]), (p[13], p[14], p[15]))),
                                                 now - t_send)))
         return events
 
@@ -361,15 +367,17 @@ class Endpoint:
         return self._seal(self._packer.pack([VERSION, BYE, self.session, self._echo, self.seq, float(now), 0]))
 
     def encode_state(self, m: MasterState, now: float) -> bytes:
-        q, qd, qdd = m.q, m.qd, m.qdd
+        q, qd, qdd, en, w = m.q, m.qd, m.qdd, m.energy, m.wave
         return self._seal(self._packer.pack([
             VERSION, STATE, self.session, self._echo, self._data_seq(m.seq), float(now), 0,
             float(q[0]), float(q[1]), float(q[2]), float(qd[0]), float(qd[1]), float(qd[2]),
-            float(qdd[0]), float(qdd[1]), float(qdd[2])]))
+            float(qdd[0]), float(qdd[1]), float(qdd[2]), float(en[0]), float(en[1]), float(en[2]),
+            float(w[0]), float(w[1]), float(w[2]), self.scheme]))
 
     def encode_errors(self, m: SlaveErrors, now: float) -> bytes:
-        e, ed, edd = m.e, m.ed, m.edd
+        e, ed, edd, en, w = m.e, m.ed, m.edd, m.energy, m.wave
         return self._seal(self._packer.pack([
             VERSION, ERRORS, self.session, self._echo, self._data_seq(m.seq), float(now), int(m.answers),
             float(e[0]), float(e[1]), float(e[2]), float(ed[0]), float(ed[1]), float(ed[2]),
-            float(edd[0]), float(edd[1]), float(edd[2]), int(m.status)]))
+            float(edd[0]), float(edd[1]), float(edd[2]), int(m.status), float(en[0]), float(en[1]), float(en[2]),
+            float(w[0]), float(w[1]), float(w[2]), self.scheme]))

@@ -215,8 +215,8 @@ class MasterSide(Side):
 
     role = "master"
     COLUMNS = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
-               "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3")
-    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3
+               "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3", "energy_m")
+    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",)
 
     def __init__(self, core: MasterCore, endpoint: Endpoint, device, log: logging.Logger | None = None,
                  script_start: str = "link_up") -> None:
@@ -259,11 +259,11 @@ class MasterSide(Side):
         qd = core.last[1]
         return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
                 state.seq, latest.answers if latest is not None else 0, int(core.mode), self.faults,
-                qd[0], qd[1], qd[2])
+                qd[0], qd[1], qd[2], core.observer.total())
 
     def _row_unreadable(self, q) -> tuple:
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode),
-                self.faults, NAN, NAN, NAN)
+                self.faults, NAN, NAN, NAN, self.core.observer.total())
 
     def summary(self) -> dict:
         return {**super().summary(), "core_unmatched": self.core.unmatched, "script_started": self.script_started}
@@ -280,9 +280,9 @@ class SlaveSide(Side):
     role = "slave"
     COLUMNS = ("q_s1", "q_s2", "q_s3", "tau_s1", "tau_s2", "tau_s3", "contact", "e_s1", "e_s2", "e_s3",
                "contact_mask", "mode", "answers", "q_ref1", "q_ref2", "q_ref3", "ref_age_ms", "faults",
-               "qd_s1", "qd_s2", "qd_s3")
+               "qd_s1", "qd_s2", "qd_s3", "energy_s", "tau_env1", "tau_env2", "tau_env3")
     FORMATS = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f", "%d") \
-        + ("%.7g",) * 3
+        + ("%.7g",) * 3 + ("%.9g",) + ("%.7g",) * 3
 
     SAFE_STATE = "the slave holds (gravity compensation with damping), never zero torque while a joint can fall"
 
@@ -314,8 +314,8 @@ class SlaveSide(Side):
         return (q[0], q[1], q[2], applied[0], applied[1], applied[2], int(mask != 0),
                 e[0], e[1], e[2], mask, int(core.mode),
                 errors.answers if errors is not None else 0, r1, r2, r3, age, self.faults,
-                core.last[1][0], core.last[1][1], core.last[1][2])
+                core.last[1][0], core.last[1][1], core.last[1][2], core.observer.total(), *dev.env_torque)
 
     def _row_unreadable(self, q) -> tuple:
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0, int(self.core.mode), 0, NAN, NAN, NAN, NAN,
-                self.faults, NAN, NAN, NAN)
+                self.faults, NAN, NAN, NAN, self.core.observer.total(), *self.device.env_torque)

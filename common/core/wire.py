@@ -24,15 +24,19 @@ import msgpack
 
 from ..model import kernels
 
-VERSION = 2
+VERSION = 3
 HELLO, STATE, ERRORS, BYE = 1, 2, 3, 4
 HEADER = 7                     # version, type, session, peer_session, seq, t_send, answers
-LENGTHS = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 9, ERRORS: HEADER + 10}
+# STATE:  q[3] qd[3] qdd[3] energy[3] wave[3] (float64) scheme (int)
+# ERRORS: e[3] ed[3] edd[3] (float64) status (int) energy[3] wave[3] (float64) scheme (int)
+LENGTHS = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 16, ERRORS: HEADER + 17}
+FLOATS = {STATE: tuple(range(15)), ERRORS: tuple(range(9)) + tuple(range(10, 16))}
+INTS = {STATE: (15,), ERRORS: (9, 16)}
 MAX_DATAGRAM = 512             # bytes on the wire, trailer included
 MAC_LEN = 16
 CRC_LEN = 4
 U63 = (1 << 63) - 1
-# every valid body starts with a msgpack array header of 7 (fixarray) or 16-17 (array16)
+# every valid body starts with a msgpack array header of 7 (fixarray) or 23-24 (array16)
 FIRST_BYTES = frozenset((0x90 | HEADER, 0xDC))
 
 _compiled = kernels.wire.decode if kernels.wire is not None else None
@@ -99,18 +103,20 @@ def decode_reference(body: bytes, bounds=None) -> tuple | str:
             or (seq == 0 and mtype in (STATE, ERRORS)) or type(t_send) is not float or not math.isfinite(t_send)):
         return "header_field"
     payload = d[HEADER:]
-    n_float = 9 if mtype in (STATE, ERRORS) else 0
-    for v in payload[:n_float]:
+    floats, ints = FLOATS.get(mtype, ()), INTS.get(mtype, ())
+    for j in floats:
+        v = payload[j]
         if type(v) is not float or not math.isfinite(v):
             return "payload"
-    if mtype == ERRORS and type(payload[9]) is not int:
-        return "payload"
+    for j in ints:
+        if type(payload[j]) is not int:
+            return "payload"
     widths = _float_widths(body, len(d))
     if widths is None or widths[5] != 8:
         return "header_field"
-    if any(w != 8 for w in widths[HEADER:HEADER + n_float]):
+    if any(widths[HEADER + j] != 8 for j in floats):
         return "payload"
-    if bounds is not None and n_float:
+    if bounds is not None and floats:
         why = bounds.state(payload) if mtype == STATE else bounds.errors(payload)
         if why is not None:
             return why

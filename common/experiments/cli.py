@@ -17,6 +17,7 @@ from pathlib import Path
 from ..settings.network import read_net
 from ..settings.reader import EXIT_CONFIG, ConfigError
 from ..settings.scenario import MAX_DELAY_MS, load_scenario
+from ..core.schemes import SCHEMES
 from ..settings.side import load_side_config
 from .trace import write_summary, write_trace
 
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--master-config", default="config/master.yaml")
     p.add_argument("--slave-config", default="config/slave.yaml")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--scheme", choices=SCHEMES, help="bilateral scheme for both sides, over control.scheme")
     p.add_argument("--ports", default="47001,47002", help="realtime mode: master,slave UDP ports on loopback")
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
     p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "
@@ -49,8 +51,11 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     try:
         scenario = load_scenario(args.scenario)
-        mcfg = load_side_config(args.master_config, "master")
-        scfg = load_side_config(args.slave_config, "slave")
+        mcfg = load_side_config(args.master_config, "master", scheme=args.scheme)
+        scfg = load_side_config(args.slave_config, "slave", scheme=args.scheme)
+        if mcfg.scheme.name != scfg.scheme.name:
+            raise ConfigError(scfg.path, "control.scheme", f"is {scfg.scheme.name!r} but the master's "
+                              f"({mcfg.path}) is {mcfg.scheme.name!r}: both sides must run one scheme")
         for cfg in (mcfg, scfg):
             read_net(cfg.extra.get("network"), cfg.role, cfg.path)
         if args.mode == "realtime":
@@ -94,7 +99,8 @@ def record(path: Path, res, scenario, mcfg) -> None:
                        {"run": {"scenario": scenario.name, "scenario_file": scenario.path, "mode": "virtual",
                                 "delay_ms_each_way": res.summary["delay_ms_each_way"], "rate_hz": mcfg.rate_hz,
                                 "clock": "run time from 0"},
-                        "summary": {k: v for k, v in res.summary.items() if k not in ("wall_s", "speed_x_realtime")}})
+                        "summary": {k: v for k, v in res.summary.items() if k not in ("wall_s", "speed_x_realtime")}},
+                       obstacles=scenario.obstacles)
         log.info("wrote %s (%d messages)", path, n)
 
 

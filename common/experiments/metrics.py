@@ -114,3 +114,59 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
         sat = (np.abs(trace[:, 13:16]) >= torque_limit - 1e-6).any(axis=1)
         out["saturated_fraction"] = round(float(sat[contact].mean()), 4)
     return out
+
+
+def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) -> dict:
+    """What the schemes are compared on (docs/schemes.md), from the merged trace.
+
+    ``position_error_rad``: |theta_m - theta_s| (true angles) rms per joint, free and in
+    contact; ``transparency``: in contact, what the operator feels (tau_h beyond the
+    gravity compensation N̂(theta_m)) against what the environment exerts on the slave
+    (tau_env) a delay earlier: the relative rms misfit (0 is transparent, 1 feels nothing)
+    and the gain feel/env; ``peak_env_torque_nm``; ``energy_generated_j``: the most
+    negative value of each port's observer (0 when it never went negative);
+    ``drift_after_contact_rad``: |theta_m - theta_s| per joint over the last second, when
+    the run ends at rest after its last contact.
+    """
+    t = trace[:, 0]
+    qm, qs = trace[:, 1:4], trace[:, 4:7]
+    tau_h, env = trace[:, 16:19], trace[:, 24:27]
+    energy_m, energy_s = trace[:, 22], trace[:, 23]
+    contact = trace[:, 19] > 0.5
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    after = t >= startup_s
+    gap = qm - qs
+    out: dict = {"position_error_rad": {}}
+    for j in JOINTS:
+        free, touch = gap[after & ~contact, j], gap[after & contact, j]
+        out["position_error_rad"][f"joint{j + 1}"] = {
+            "free_rms": round(float(np.sqrt((free ** 2).mean())), 6) if free.size else None,
+            "contact_rms": round(float(np.sqrt((touch ** 2).mean())), 6) if touch.size else None}
+    g = np.zeros_like(qm)
+    g[:, 1] = k[7] * np.cos(qm[:, 1]) + k[9] * (qm[:, 1] - math.pi / 2)
+    g[:, 2] = k[8] * np.sin(qm[:, 2])
+    feel = tau_h - g
+    shift = int(round(back_delay_s / dt))
+    env_then = np.concatenate((np.zeros((shift, 3)), env[: len(env) - shift])) if shift else env
+    c_then = np.concatenate((np.zeros(shift, bool), contact[: len(contact) - shift])) if shift else contact
+    sel = c_then & after
+    if sel.sum() > 10:
+        e, f = env_then[sel], feel[sel]
+        norm = float(np.sqrt((e ** 2).sum(axis=1).mean()))
+        misfit = float(np.sqrt(((f - e) ** 2).sum(axis=1).mean()))
+        gain = float((f * e).sum() / (e * e).sum()) if (e * e).sum() > 0 else None
+        out["transparency"] = {"misfit": round(misfit / norm, 4) if norm > 0 else None,
+                               "gain": round(gain, 4) if gain is not None else None}
+    else:
+        out["transparency"] = {"misfit": None, "gain": None}
+    out["peak_env_torque_nm"] = round(float(np.abs(env).max()), 5) if len(env) else 0.0
+    out["energy_generated_j"] = {"master_port": round(float(min(0.0, energy_m.min())), 6),
+                                 "slave_port": round(float(min(0.0, energy_s.min())), 6)}
+    out["energy_final_j"] = {"master_port": round(float(energy_m[-1]), 6), "slave_port": round(float(energy_s[-1]), 6)}
+    ends = np.flatnonzero(contact)
+    if ends.size and t[-1] - t[ends[-1]] > 2.0:
+        tail = t >= t[-1] - 1.0
+        out["drift_after_contact_rad"] = [round(float(np.abs(gap[tail, j]).mean()), 6) for j in JOINTS]
+    else:
+        out["drift_after_contact_rad"] = None
+    return out

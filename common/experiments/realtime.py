@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from ..settings.reader import EXIT_CONFIG
-from .metrics import summarize
+from .metrics import scheme_metrics, summarize
 from .trace import merge_traces, write_summary, write_trace
 
 STARTUP_MARGIN_S = 3.0
@@ -36,6 +36,8 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
         return EXIT_CONFIG
     duration = scenario.duration_s + STARTUP_MARGIN_S
     common = ["--scenario", args.scenario, "--delay-ms", str(delay), "--duration", str(duration)]
+    if getattr(args, "scheme", None):
+        common += ["--scheme", args.scheme]
     procs = {}
     logs = {}
     for role, cfg, listen, peer in (("slave", args.slave_config, sport, mport), ("master", args.master_config, mport, sport)):
@@ -92,7 +94,8 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
             mcap_from_daemons(Path(rec), out / "master.csv", out / "slave.csv", mcfg.thresholds.eps,
                               {"run": {"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay,
                                        "clock": "CLOCK_MONOTONIC of this host"},
-                               "summary": {k: v for k, v in summary.items() if k != "daemons"}})
+                               "summary": {k: v for k, v in summary.items() if k != "daemons"}},
+                              obstacles=scenario.obstacles)
     print(f"wrote {out / 'trace.csv'} and {out / 'summary.json'}", file=sys.stderr)
     return 0
 
@@ -108,7 +111,10 @@ def report(out: Path, scenario, mcfg, delay_ms: float, figures: bool = True) -> 
     daemons = {r: json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave")}
     summary.update({"scenario": scenario.name, "mode": "realtime", "delay_ms_each_way": delay_ms,
                     "rate_hz": mcfg.rate_hz, "ticks": int(len(trace)), "duration_s": scenario.duration_s,
-                    "daemons": daemons, "startup_s": scenario.startup_s})
+                    "daemons": daemons, "startup_s": scenario.startup_s,
+                    "scheme": {"name": mcfg.scheme.name,
+                               **scheme_metrics(trace, mcfg.model.build().params.k, delay_ms / 1000.0,
+                                                scenario.startup_s)}})
     write_summary(out / "summary.json", summary)
     if figures:
         from .plot import plot_dir

@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ..core.schemes import SCHEMES
 from ..settings.reader import EXIT_CONFIG
 
 
@@ -140,7 +141,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="config/scenarios/paper.yaml")
     p.add_argument("--mode", choices=("virtual", "realtime"), default="virtual")
     p.add_argument("--out", default="out/study")
-    p.add_argument("--delays", default="0,500", help="two delays each way, ms")
+    p.add_argument("--delays", default=None,
+                   help="delays each way, ms: two (default 0,500); with --schemes any number (default 0,100,250,500,1000)")
+    p.add_argument("--scheme", choices=SCHEMES, help="the scheme of both sides for the two-delay study (over control.scheme)")
+    p.add_argument("--schemes", help="compare these schemes (comma list of paper,tdpa,wave) at every delay, on "
+                   "every --scenarios, virtual: DIR/compare.md with figures")
+    p.add_argument("--scenarios", help="with --schemes: comma list of scenario files (default: --scenario)")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="with --schemes: jitter 0..J ms each way")
+    p.add_argument("--loss", type=float, default=0.0, help="with --schemes: loss probability each way")
+    p.add_argument("--workers", type=int, default=None, help="with --schemes: processes (default: the CPUs)")
     p.add_argument("--master-config", default="config/master.yaml")
     p.add_argument("--slave-config", default="config/slave.yaml")
     p.add_argument("--compare-gravity", action="store_true",
@@ -171,8 +180,10 @@ def feedback_direction(trace_csv: Path, eps_deg=(3.0, 7.0, 7.0), always: bool = 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.schemes:
+        return _compare(args)
     try:
-        delays = [float(x) for x in args.delays.split(",")]
+        delays = [float(x) for x in (args.delays or "0,500").split(",")]
         assert len(delays) == 2
     except (ValueError, AssertionError):
         print(f"teleop-study: --delays must be two numbers like 0,500; got {args.delays!r}", file=sys.stderr)
@@ -183,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         sub = out / f"delay_{int(d)}ms"
         print(f"[{i + 1}/2] {args.mode} run at {d:g} ms each way -> {sub}", file=sys.stderr)
         rc = _run(args.mode, args.scenario, d, sub, ["--master-config", args.master_config,
-                                                      "--slave-config", args.slave_config])
+                                                      "--slave-config", args.slave_config]
+                  + (["--scheme", args.scheme] if args.scheme else []))
         if rc != 0:
             return rc
         dirs[d] = sub
@@ -215,6 +227,40 @@ def main(argv: list[str] | None = None) -> int:
         report += "\n".join(rows) + "\n"
     (out / "report.md").write_text(report)
     print(f"wrote {out / 'report.md'}", file=sys.stderr)
+    return 0
+
+
+def _compare(args) -> int:
+    from .compare import run_compare
+    schemes = [x.strip() for x in args.schemes.split(",") if x.strip()]
+    bad = [x for x in schemes if x not in SCHEMES]
+    if bad or not schemes:
+        print(f"teleop-study: --schemes: unknown {bad or args.schemes!r}; known: {', '.join(SCHEMES)}", file=sys.stderr)
+        return EXIT_CONFIG
+    try:
+        delays = [float(x) for x in (args.delays or "0,100,250,500,1000").split(",")]
+        assert delays and all(0.0 <= d <= 5000.0 for d in delays)
+    except (ValueError, AssertionError):
+        print(f"teleop-study: --delays must be numbers 0..5000 like 0,100,500; got {args.delays!r}", file=sys.stderr)
+        return EXIT_CONFIG
+    for flag, v, ok in (("--jitter-ms", args.jitter_ms, 0.0 <= args.jitter_ms <= 1000.0),
+                        ("--loss", args.loss, 0.0 <= args.loss < 1.0),
+                        ("--workers", args.workers, args.workers is None or args.workers >= 1)):
+        if not ok:
+            print(f"teleop-study: {flag}: out of range, got {v}", file=sys.stderr)
+            return EXIT_CONFIG
+    if args.mode != "virtual":
+        print("teleop-study: --schemes runs virtual mode only (--mode virtual)", file=sys.stderr)
+        return EXIT_CONFIG
+    scenarios = [x.strip() for x in (args.scenarios or args.scenario).split(",") if x.strip()]
+    for sc in scenarios:
+        if not Path(sc).is_file():
+            print(f"teleop-study: --scenarios: {sc} is not a file", file=sys.stderr)
+            return EXIT_CONFIG
+    out = Path(args.out)
+    run_compare(scenarios, schemes, delays, args.jitter_ms, args.loss, out, args.master_config, args.slave_config,
+                args.workers)
+    print(f"wrote {out / 'compare.md'}", file=sys.stderr)
     return 0
 
 

@@ -16,8 +16,8 @@ import numpy as np
 
 TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e_m2", "e_m3",
                  "e_s1", "e_s2", "e_s3", "tau_s1", "tau_s2", "tau_s3", "tau_h1", "tau_h2", "tau_h3",
-                 "contact", "link_ok", "contact_mask")
-FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"]
+                 "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3")
+FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
 
 
 def write_trace(path: Path, trace: np.ndarray) -> None:
@@ -56,15 +56,25 @@ def merge_traces(master_csv: Path, slave_csv: Path) -> np.ndarray:
         "contact": s["contact"][j],
         "link_ok": m["link_ok"][started],
         "contact_mask": s["contact_mask"][j],
+        "energy_m": m["energy_m"][started],
+        "energy_s": s["energy_s"][j],
+        **{f"tau_env{i}": s[f"tau_env{i}"][j] for i in (1, 2, 3)},
     }
     return np.column_stack([cols[c] for c in TRACE_COLUMNS])
 
 
-def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, metadata: dict) -> int:
-    """A merged run (virtual mode) as MCAP: both devices' JointState and SideStatus per tick."""
+def _scene(obstacles) -> list[dict] | None:
+    from ..hal.sim.environment import describe
+    from ..runtime.mcap_trace import scene_entities
+    return scene_entities(describe(obstacles)) if obstacles else None
+
+
+def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, metadata: dict, obstacles=()) -> int:
+    """A merged run (virtual mode) as MCAP: both devices' JointState and SideStatus per tick,
+    the obstacles on /scene."""
     from ..runtime.mcap_trace import McapSink
     with open(path, "wb") as f:
-        sink = McapSink(f, ("master", "slave"), metadata=metadata)
+        sink = McapSink(f, ("master", "slave"), metadata=metadata, scene=_scene(obstacles))
         for r, x in zip(trace, extra):
             t = float(r[0])
             link_m = r[20] > 0.5
@@ -75,12 +85,13 @@ def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, met
         return sink.messages
 
 
-def mcap_from_daemons(path: Path, master_csv: Path, slave_csv: Path, thresholds, metadata: dict) -> int:
+def mcap_from_daemons(path: Path, master_csv: Path, slave_csv: Path, thresholds, metadata: dict,
+                      obstacles=()) -> int:
     """The two daemons' CSV traces (realtime mode) as one MCAP, each on its own clock."""
     from ..runtime.mcap_trace import McapSink, add_side_row
     n = 0
     with open(path, "wb") as f:
-        sink = McapSink(f, ("master", "slave"), metadata=metadata)
+        sink = McapSink(f, ("master", "slave"), metadata=metadata, scene=_scene(obstacles))
         for role, csv in (("master", master_csv), ("slave", slave_csv)):
             cols = read_csv(csv)
             names = tuple(cols)

@@ -31,7 +31,7 @@ from ..settings.network import read_net
 from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
-from .metrics import contact_quality, summarize
+from .metrics import contact_quality, scheme_metrics, summarize
 from .trace import TRACE_COLUMNS
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
@@ -53,13 +53,16 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
     net = read_net(cfg.extra.get("network"), cfg.role, cfg.path)
     return Endpoint(cfg.role, session=MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION,
                     link_timeout_s=net.link_timeout_ms / 1000.0, max_age_s=delay_s + 0.05,
-                    hello_interval_s=net.hello_interval_ms / 1000.0)
+                    hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
 
 
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
-                delay_ms: float | None = None, progress: bool = False, extra: bool = False) -> RunResult:
+                delay_ms: float | None = None, progress: bool = False, extra: bool = False,
+                jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None) -> RunResult:
     """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
-    (``RunResult.extra``, ``EXTRA_COLUMNS``)."""
+    (``RunResult.extra``, ``EXTRA_COLUMNS``).  ``jitter_ms``, ``loss``, ``seed``: the delay
+    lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
+    ``probe(t, master, slave)``: called after every tick (tests read the cores there)."""
     if master_cfg.rate_hz != slave_cfg.rate_hz:
         raise ConfigError(slave_cfg.path, "rate_hz",
                           f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
@@ -69,9 +72,9 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     n = int(round(scenario.duration_s * rate))
     quiet = logging.getLogger("teleop.virtual")
     quiet.setLevel(logging.WARNING)  # the sides' transitions are in the trace; faults still show
-    master = build_side(master_cfg, _endpoint(master_cfg, delay_s), build_device(master_cfg, scenario),
+    master = build_side(master_cfg, _endpoint(master_cfg, delay_s + jitter_ms / 1000.0), build_device(master_cfg, scenario),
                         quiet.getChild("master"), script_start="first_tick")
-    slave = build_side(slave_cfg, _endpoint(slave_cfg, delay_s), build_device(slave_cfg, scenario),
+    slave = build_side(slave_cfg, _endpoint(slave_cfg, delay_s + jitter_ms / 1000.0), build_device(slave_cfg, scenario),
                        quiet.getChild("slave"))
     mdev, sdev = master.device, slave.device
     for dev in (mdev, sdev):
@@ -80,7 +83,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     # the handshake, before t = 0 and without delay
     slave.receive_datagram(master.endpoint.encode_hello(-dt), -dt)
     master.receive_datagram(slave.endpoint.encode_hello(-dt), -dt)
-    m2s, s2m = DelayLine(delay_s), DelayLine(delay_s)
+    m2s = DelayLine(delay_s, jitter_ms / 1000.0, loss, seed=seed)
+    s2m = DelayLine(delay_s, jitter_ms / 1000.0, loss, seed=seed + 1)
 
     rows = bytearray()
     pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
@@ -100,6 +104,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive
     m_true, s_true = mdev.true_position, sdev.true_position
     mcore, score = master.core, slave.core
+    m_obs, s_obs = mcore.observer.total, score.observer.total
     for i in range(n):
         t = i * dt
         for d in s2m_out(t, dt):
@@ -113,9 +118,12 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         em, es = mcore.e, score.e
         ta, th = sdev.applied, mdev.applied
         mask = sdev.contact_mask
-        rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask)
+        rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask,
+                     m_obs(), s_obs(), *sdev.env_torque)
         if xrows is not None:
             xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
+        if probe is not None:
+            probe(t, master, slave)
         if bar is not None and (i & 4095) == 0 and i:
             bar.update(4096 * dt)
     if bar is not None:
@@ -133,6 +141,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         "wall_s": round(wall, 3), "speed_x_realtime": round(scenario.duration_s / wall, 2) if wall > 0 else None,
         "faults": master.fault_log + slave.fault_log, "startup_s": scenario.startup_s,
         "contact_quality": contact_quality(rec, scenario.obstacles, max(slave_cfg.simulated.torque_limit)),
+        "scheme": {"name": master_cfg.scheme.name, "jitter_ms": jitter_ms, "loss": loss,
+                   **scheme_metrics(rec, master_cfg.model.build().params.k, delay_s, scenario.startup_s)},
         "master_stale": mcore.stale, "slave_stale": score.stale, "physics_step": sdev.kernel,
         "wire": {"master_tx": mc.tx, "master_rx_accepted": mc.rx_accepted, "master_rx_rejected": mc.rx_rejected,
                  "slave_tx": sc.tx, "slave_rx_accepted": sc.rx_accepted, "slave_rx_rejected": sc.rx_rejected,

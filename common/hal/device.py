@@ -144,6 +144,12 @@ class Device:
         """The scenario's time zero (a simulated operator starts its script, obstacles
         their clock); nothing to do on hardware."""
 
+    def scene(self) -> list[dict]:
+        """The obstacles around the device where the backend knows them (the simulator), as
+        plain dicts for a 3D view: {"type": "sponge", "point", "normal", "stiffness"} or
+        {"type": "joint_wall", "joint" (1-3), "position" (rad), "side"}; [] on hardware."""
+        return []
+
     def diagnostics(self) -> dict:
         """Counters of the backend for the summary (the OpenHaptics servo's); {} when none."""
         return {}

@@ -12,9 +12,9 @@
 #include <stdint.h>
 #include <string.h>
 
-#define VERSION 2
+#define VERSION 3
 #define HEADER 7
-#define MAX_ELEMS 17
+#define MAX_ELEMS 24
 #define U63 0x7fffffffffffffffULL
 
 enum kind { K_UINT, K_INT, K_F32, K_F64 };
@@ -90,28 +90,37 @@ static int u_in(const elem *x, uint64_t lo) { return x->k == K_UINT && x->u >= l
 
 static PyObject *reason(const char *r) { return PyUnicode_FromString(r); }
 
-/* the plausibility bounds of common/core/plausibility.py (Bounds.packed, 13 float64) */
+/* the plausibility bounds of common/core/plausibility.py (Bounds.packed, 15 float64) */
+static double num(const elem *x) { return x->k == K_UINT ? (double)x->u : (x->k == K_INT ? (double)x->i : x->f); }
+
+static const char *extension(const double *B, const elem *p) {  /* energy[3] wave[3] scheme */
+    for (int j = 0; j < 3; j++) { double v = num(&p[j]); if (!(0.0 <= v && v <= B[13])) return "implausible_energy"; }
+    for (int j = 3; j < 6; j++) { double v = num(&p[j]); if (!(-B[14] <= v && v <= B[14])) return "implausible_wave"; }
+    if (!(p[6].k == K_UINT && p[6].u <= 2)) return "implausible_scheme";
+    return NULL;
+}
+
 static const char *implausible(const double *B, int mtype, const elem *p) {
-    double v[10];
-    for (int j = 0; j < 10; j++) v[j] = (j < 9 || mtype == 3) ? (p[j].k == K_UINT ? (double)p[j].u : p[j].f) : 0.0;
+    double v[9];
+    for (int j = 0; j < 9; j++) v[j] = num(&p[j]);
     if (mtype == 2) {
         for (int j = 0; j < 3; j++) if (!(B[j] <= v[j] && v[j] <= B[3 + j])) return "implausible_position";
         for (int j = 3; j < 6; j++) if (!(-B[6] <= v[j] && v[j] <= B[6])) return "implausible_velocity";
         for (int j = 6; j < 9; j++) if (!(-B[7] <= v[j] && v[j] <= B[7])) return "implausible_acceleration";
-    } else {
-        for (int j = 0; j < 3; j++) if (!(-B[8 + j] <= v[j] && v[j] <= B[8 + j])) return "implausible_position";
-        for (int j = 3; j < 6; j++) if (!(-B[11] <= v[j] && v[j] <= B[11])) return "implausible_velocity";
-        for (int j = 6; j < 9; j++) if (!(-B[12] <= v[j] && v[j] <= B[12])) return "implausible_acceleration";
-        if (!(p[9].k == K_UINT && p[9].u <= 3)) return "implausible_status";
+        return extension(B, p + 9);
     }
-    return NULL;
+    for (int j = 0; j < 3; j++) if (!(-B[8 + j] <= v[j] && v[j] <= B[8 + j])) return "implausible_position";
+    for (int j = 3; j < 6; j++) if (!(-B[11] <= v[j] && v[j] <= B[11])) return "implausible_velocity";
+    for (int j = 6; j < 9; j++) if (!(-B[12] <= v[j] && v[j] <= B[12])) return "implausible_acceleration";
+    if (!(p[9].k == K_UINT && p[9].u <= 3)) return "implausible_status";
+    return extension(B, p + 10);
 }
 
 static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 2 || !PyBytes_Check(args[0]) || !(args[1] == Py_None || (PyBytes_Check(args[1])
-            && PyBytes_GET_SIZE(args[1]) == 13 * (Py_ssize_t)sizeof(double)))) {
-        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (13 float64) | None)");
+            && PyBytes_GET_SIZE(args[1]) == 15 * (Py_ssize_t)sizeof(double)))) {
+        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (15 float64) | None)");
         return NULL;
     }
     PyObject *arg = args[0];
@@ -127,18 +136,22 @@ static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (!(e[0].k == K_UINT && e[0].u == VERSION)) return reason("version");
     if (!(e[1].k == K_UINT && e[1].u >= 1 && e[1].u <= 4)) return reason("type");
     int mtype = (int)e[1].u;
-    int expect = (mtype == 2) ? HEADER + 9 : (mtype == 3) ? HEADER + 10 : HEADER;
+    int expect = (mtype == 2) ? HEADER + 16 : (mtype == 3) ? HEADER + 17 : HEADER;
     if (n != expect) return reason("length");
     if (!u_in(&e[2], 1) || !u_in(&e[3], 0) || !u_in(&e[4], 0) || !u_in(&e[6], 0)
         || ((mtype == 2 || mtype == 3) && e[4].u == 0) || !is_float(&e[5]) || !isfinite(e[5].f))
         return reason("header_field");
-    int nf = (mtype == 2 || mtype == 3) ? 9 : 0;
+    /* the float and int positions of the payload (common/core/wire.py FLOATS, INTS) */
+    int nf = (mtype == 2 || mtype == 3) ? 15 : 0;
+    int fl[16];
+    for (int j = 0; j < nf; j++) fl[j] = (mtype == 3 && j >= 9) ? j + 1 : j;
     for (int j = 0; j < nf; j++)
-        if (!is_float(&e[HEADER + j]) || !isfinite(e[HEADER + j].f)) return reason("payload");
-    if (mtype == 3 && !is_int(&e[HEADER + 9])) return reason("payload");
+        if (!is_float(&e[HEADER + fl[j]]) || !isfinite(e[HEADER + fl[j]].f)) return reason("payload");
+    if (mtype == 2 && !is_int(&e[HEADER + 15])) return reason("payload");
+    if (mtype == 3 && (!is_int(&e[HEADER + 9]) || !is_int(&e[HEADER + 16]))) return reason("payload");
     if (e[5].k != K_F64) return reason("header_field");
     for (int j = 0; j < nf; j++)
-        if (e[HEADER + j].k != K_F64) return reason("payload");
+        if (e[HEADER + fl[j]].k != K_F64) return reason("payload");
     if (B != NULL && nf) {
         const char *why = implausible(B, mtype, e + HEADER);
         if (why) return reason(why);

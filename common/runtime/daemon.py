@@ -52,6 +52,10 @@ class Daemon:
                                          "listen": f"{net.listen[0]}:{net.listen[1]}",
                                          "peer": f"{net.peer[0]}:{net.peer[1]}",
                                          "injected": net.faults.as_dict(), "clock": "CLOCK_MONOTONIC"}}}
+            scene = side.device.scene()
+            if scene:  # the obstacles in 3D (the simulated slave knows them)
+                from .mcap_trace import scene_entities
+                spec["scene"] = scene_entities(scene, self.name)
             if run.foxglove_port:  # the live view, served by the writer process, off the loop
                 spec["foxglove_port"] = run.foxglove_port
                 spec["no_file"] = run.record is None

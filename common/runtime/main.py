@@ -28,7 +28,8 @@ def run_daemon(role: str, argv: list[str] | None = None) -> int:
         cfg, net, scenario, run = load(args, role)
         key = read_key(net.key_file, cfg.path) if net.key_file else None
         endpoint = Endpoint(role, link_timeout_s=net.link_timeout_ms / 1000.0, key=key,
-                            max_age_s=net.max_age_s, hello_interval_s=net.hello_interval_ms / 1000.0)
+                            max_age_s=net.max_age_s, hello_interval_s=net.hello_interval_ms / 1000.0,
+                            scheme=cfg.scheme.code)
         del key
         side = build_side(cfg, endpoint, build_device(cfg, scenario), logging.getLogger(f"teleop.{role}"))
         daemon = Daemon(side, cfg, net, run)

@@ -31,7 +31,7 @@ PROFILE = "ros2"
 
 class McapSink:
     def __init__(self, stream: BinaryIO, roles: tuple[str, ...], metadata: dict | None = None,
-                 chunk_size: int = 256 * 1024) -> None:
+                 chunk_size: int = 256 * 1024, scene: list[dict] | None = None) -> None:
         self.stream = stream
         self.w = Writer(stream, chunk_size=chunk_size, compression=CompressionType.NONE)
         self.w.start(profile=PROFILE, library="omni-teleop")
@@ -48,6 +48,9 @@ class McapSink:
             desc = self.w.register_channel(f"/{role}/robot_description", "cdr", st)
             self.w.add_message(desc, 0, ros2.string_message(robot_description(role)), 0)
             self.w.add_message(tf_static, 0, ros2.tf_message(0.0, static_transforms(role)), 0)
+        if scene:  # the obstacles, once, as ROS 2 markers: every channel decodes with mcap_ros2
+            ma = self.w.register_schema("visualization_msgs/msg/MarkerArray", "ros2msg", ros2.MARKER_ARRAY_DEF.encode())
+            self.w.add_message(self.w.register_channel(SCENE_TOPIC, "cdr", ma), 0, ros2.marker_array(scene), 0)
         for name, value in (metadata or {}).items():
             self.metadata(name, value)
         self.messages = 0
@@ -136,7 +139,7 @@ class FoxgloveSink:
     plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s)."""
 
     def __init__(self, port: int, role: str, columns: list[str], thresholds, every: int = 10,
-                 host: str = "127.0.0.1") -> None:
+                 host: str = "127.0.0.1", scene: list[dict] | None = None) -> None:
         import foxglove
         self.server = foxglove.start_server(name=f"omni-teleop {role}", host=host, port=port)
         js = foxglove.Schema(name="sensor_msgs/msg/JointState", encoding="ros2msg", data=ros2.JOINT_STATE_DEF.encode())
@@ -147,6 +150,12 @@ class FoxgloveSink:
         self.tf = foxglove.Channel("/tf", schema=tf, message_encoding="cdr")
         self.role, self.columns, self.thresholds, self.every = role, columns, thresholds, every
         self._n = 0
+        self.scene = None
+        if scene:  # re-sent about once a second: the WebSocket protocol has no latched topics
+            self._scene = ros2.marker_array(scene)
+            ma = foxglove.Schema(name="visualization_msgs/msg/MarkerArray", encoding="ros2msg",
+                                 data=ros2.MARKER_ARRAY_DEF.encode())
+            self.scene = foxglove.Channel(SCENE_TOPIC, schema=ma, message_encoding="cdr")
 
     # the McapSink interface that add_side_row uses
     def add(self, role, t, q, qd, effort, error, threshold, mode, link_ok, faults, contact_mask) -> None:
@@ -156,6 +165,8 @@ class FoxgloveSink:
         ns = int(t * 1e9) if t >= 0 else 0
         self.js.log(ros2.joint_state(t, q, qd, effort), log_time=ns)
         self.st.log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
+        if self.scene is not None and self._n % (160 * self.every) == self.every:
+            self.scene.log(self._scene, log_time=ns)
         if self._n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
             self.tf.log(ros2.tf_message(t, static_transforms(role)[:1] + joint_transforms(role, q)
                                         + static_transforms(role)[1:]), log_time=ns)
@@ -194,3 +205,52 @@ def robot_description(role: str) -> str:
     import re
     text = URDF_PATH.read_text()
     return re.sub(r'(link(?:\s+name)?=")([a-z_]+)"', lambda m: f'{m.group(1)}{role}/{m.group(2)}"', text)
+
+
+# -- the obstacles in 3D: visualization_msgs/MarkerArray on /scene --------------------------------------
+SCENE_TOPIC = "/scene"
+_WALL_COLOR = (0.9, 0.4, 0.1, 0.35)
+_SPONGE_COLOR = (0.2, 0.6, 0.9, 0.45)
+
+
+def _rotation_x_to(n) -> tuple[float, float, float, float]:
+    """The quaternion turning the x axis onto the unit vector n."""
+    import math
+    x, y, z = n
+    c = max(-1.0, min(1.0, x))  # x . n
+    ax, ay, az = 0.0, -z, y     # x cross n
+    s = math.sqrt(ay * ay + az * az)
+    if s < 1e-12:
+        return (0.0, 0.0, 0.0, 1.0) if c > 0 else (0.0, 0.0, 1.0, 0.0)
+    a = math.atan2(s, c)
+    return _axis_angle((ax / s, ay / s, az / s), a)
+
+
+def scene_entities(obstacles: list[dict], role: str = "slave") -> list[dict]:
+    """The scenario's obstacles (``Device.scene()``) as plain boxes and labels in the slave's
+    base frame, which is the model's (x right, y up, z towards the user; URDF base_link)."""
+    import math
+    frame = f"{role}/base_link"
+    out = []
+    for i, ob in enumerate(obstacles):
+        if ob["type"] == "sponge":
+            n = ob["normal"]
+            p = ob["point"]
+            t = 0.02  # the sponge's body, behind its surface
+            centre = (p[0] - n[0] * t / 2, p[1] - n[1] * t / 2, p[2] - n[2] * t / 2)
+            out.append({"id": f"obstacle{i}", "frame": frame, "kind": "cube", "position": centre,
+                        "orientation": _rotation_x_to(n), "size": (t, 0.16, 0.16), "color": _SPONGE_COLOR,
+                        "label": f"sponge {ob['stiffness']:g} N/m"})
+        elif ob["type"] == "joint_wall" and ob["joint"] == 1:
+            # a vertical half-plane through the waist axis, at the wall's angle
+            th = ob["position"]
+            d = (-math.sin(th), 0.0, math.cos(th))  # the arm's horizontal direction at q1 = th
+            centre = (0.0 + 0.08 * d[0], 0.135, -0.135 + 0.08 * d[2])
+            normal = (math.cos(th), 0.0, math.sin(th))
+            out.append({"id": f"obstacle{i}", "frame": frame, "kind": "cube", "position": centre,
+                        "orientation": _rotation_x_to(normal), "size": (0.002, 0.2, 0.16), "color": _WALL_COLOR,
+                        "label": f"joint 1 wall at {math.degrees(th):g} deg ({ob['side']})"})
+        else:  # a joint 2 or 3 wall has no place in Cartesian space: a label at the base
+            out.append({"id": f"obstacle{i}", "frame": frame, "kind": "text", "position": (0.0, 0.25 + 0.03 * i, -0.135),
+                        "label": f"joint {ob['joint']} wall at {math.degrees(ob['position']):g} deg ({ob['side']})"})
+    return out

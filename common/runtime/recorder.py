@@ -66,7 +66,7 @@ class McapRowSink:
 
     def __init__(self, f, spec: dict, row: struct.Struct) -> None:
         from .mcap_trace import McapSink
-        self.sink = McapSink(f, (spec["role"],), metadata=spec.get("metadata"))
+        self.sink = McapSink(f, (spec["role"],), metadata=spec.get("metadata"), scene=spec.get("scene"))
         self.spec, self.row = spec, row
         self.columns = ("t", *spec["columns"], "link_ok")
 
@@ -90,7 +90,7 @@ class LiveSink:
         self.columns = ("t", *spec["columns"], "link_ok")
         self.spec = spec
         self.live = FoxgloveSink(int(spec["foxglove_port"]), spec["role"], self.columns,
-                                 spec.get("thresholds", (0.0, 0.0, 0.0)))
+                                 spec.get("thresholds", (0.0, 0.0, 0.0)), scene=spec.get("scene"))
 
     def write(self, data: bytes) -> None:
         from .mcap_trace import add_side_row

@@ -5,7 +5,8 @@ about 1 µs, so a writer process keeps up with two devices at 1600 Hz.  The layo
 the OMG CDR rules ROS 2 uses (little-endian encapsulation 00 01 00 00, each field aligned
 to its size counted from after the 4-byte header); tests decode every message with
 ``mcap_ros2``'s decoder.  Message definitions: ``sensor_msgs/msg/JointState`` and the
-project's ``teleop_msgs/msg/SideStatus`` (docs/recording.md).
+project's ``teleop_msgs/msg/SideStatus`` (docs/recording.md); the obstacles as
+``visualization_msgs/msg/MarkerArray``.
 """
 
 from __future__ import annotations
@@ -100,6 +101,48 @@ TF_MESSAGE_DEF = ("geometry_msgs/TransformStamped[] transforms\n" + _SEP
                   + "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n")
 
 STRING_DEF = "string data\n"
+
+# visualization_msgs/msg/MarkerArray (the Humble layout), for the obstacles on /scene: once
+# per run, so it is encoded with mcap_ros2's own serializer rather than a template
+MARKER_ARRAY_DEF = ("visualization_msgs/Marker[] markers\n" + _SEP
+                    + "MSG: visualization_msgs/Marker\nint32 CUBE=1\nint32 TEXT_VIEW_FACING=9\nint32 ADD=0\n"
+                    "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\n"
+                    "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\n"
+                    "builtin_interfaces/Duration lifetime\nbool frame_locked\ngeometry_msgs/Point[] points\n"
+                    "std_msgs/ColorRGBA[] colors\nstring text\nstring mesh_resource\nbool mesh_use_embedded_materials\n"
+                    + _HEADER + _TIME + _SEP
+                    + "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n" + _SEP
+                    + "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n" + _SEP
+                    + "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n" + _SEP
+                    + "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n" + _SEP
+                    + "MSG: std_msgs/ColorRGBA\nfloat32 r\nfloat32 g\nfloat32 b\nfloat32 a\n" + _SEP
+                    + "MSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec\n")
+
+
+def marker_array(entities: list[dict]) -> bytes:
+    """The obstacles (``mcap_trace.scene_entities``) as ``visualization_msgs/msg/MarkerArray``:
+    a cube per surface and a view-facing label for each."""
+    from mcap_ros2._dynamic import serialize_dynamic
+    enc = serialize_dynamic("visualization_msgs/msg/MarkerArray", MARKER_ARRAY_DEF)["visualization_msgs/MarkerArray"]
+    markers = []
+    for i, e in enumerate(entities):
+        px, py, pz = e["position"]
+        base = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": e["frame"]}, "ns": "obstacles",
+                "action": 0, "lifetime": {"sec": 0, "nanosec": 0}, "frame_locked": True, "points": [], "colors": [],
+                "mesh_resource": "", "mesh_use_embedded_materials": False}
+        if e["kind"] == "cube":
+            qx, qy, qz, qw = e["orientation"]
+            r, g, b, a = e["color"]
+            sx, sy, sz = e["size"]
+            markers.append({**base, "id": 2 * i, "type": 1, "text": "",
+                            "pose": {"position": {"x": px, "y": py, "z": pz},
+                                     "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}},
+                            "scale": {"x": sx, "y": sy, "z": sz}, "color": {"r": r, "g": g, "b": b, "a": a}})
+        markers.append({**base, "id": 2 * i + 1, "type": 9, "text": e["label"],
+                        "pose": {"position": {"x": px, "y": py + 0.03, "z": pz},
+                                 "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                        "scale": {"x": 0.0, "y": 0.0, "z": 0.015}, "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}})
+    return bytes(enc({"markers": markers}))
 
 
 def tf_message(t: float, transforms) -> bytes:

@@ -21,10 +21,12 @@ from .side import SideConfig
 
 def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
     model = cfg.model.build()  # the controller's model: the paper's, without the plant's error
+    limit = (cfg.openhaptics if cfg.backend == "openhaptics" else cfg.simulated).torque_limit
     if cfg.role == "master":
         return MasterCore(model, cfg.gains, cfg.thresholds, cfg.estimator_bandwidth_hz,
-                          gravity_compensation=cfg.gravity_compensation)
-    return SlaveCore(model, cfg.gains, cfg.estimator_bandwidth_hz, cfg.hold_damping)
+                          gravity_compensation=cfg.gravity_compensation, scheme=cfg.scheme, torque_limit=limit)
+    return SlaveCore(model, cfg.gains, cfg.estimator_bandwidth_hz, cfg.hold_damping, scheme=cfg.scheme,
+                     torque_limit=limit)
 
 
 def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) -> Device:

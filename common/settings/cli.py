@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from .network import NetSettings, is_loopback, read_net
 from .reader import ConfigError, Section
 from .scenario import Scenario, load_scenario
+from ..core.schemes import SCHEMES
 from .side import SideConfig, load_side_config
 
 
@@ -67,6 +68,8 @@ def build_parser(role: str) -> argparse.ArgumentParser:
                    help="SCHED_FIFO priority 1-99 of the control loop where allowed (default 50); 0: ordinary scheduling")
     p.add_argument("--insecure", action="store_true", default=None,
                    help="allow a non-loopback address without a key (datagrams unauthenticated)")
+    p.add_argument("--scheme", choices=SCHEMES,
+                   help="bilateral scheme, over control.scheme: paper | tdpa | wave (both sides must agree)")
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
     p.add_argument("--record", help="per-tick trace: CSV, or MCAP with ROS 2 messages when PATH ends in .mcap")
     p.add_argument("--summary-json", help="summary written at exit")
@@ -84,7 +87,8 @@ def _flag(dest: str) -> str:
 
 def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, Scenario | None, RunOptions]:
     """The side's settings: its config file with the flags laid over it, and its scenario."""
-    cfg = load_side_config(args.config, role, extra_sections=("network",), rate_hz=args.rate_hz)
+    cfg = load_side_config(args.config, role, extra_sections=("network",), rate_hz=args.rate_hz,
+                           scheme=args.scheme)
     overlay = {key: getattr(args, dest) for dest, key in FLAG_KEYS.items()}
     names = {key: _flag(dest) for dest, key in FLAG_KEYS.items()}
     if args.burst_loss is not None:

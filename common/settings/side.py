@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.control import Gains, Thresholds
+from ..core.schemes import SCHEMES, SchemeSettings, TdpaSettings, WaveSettings
 from ..hal.device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT
 from ..model.dynamics import OmniParameters, PhantomOmni
 from .reader import ConfigError, Section, load_yaml
@@ -63,6 +64,7 @@ class SideConfig:
     estimator_bandwidth_hz: float = 20.0
     hold_damping: tuple[float, float, float] = (0.01, 0.01, 0.005)
     gravity_compensation: str = "thresholded"   # master: thresholded (eq 25 as printed) | always
+    scheme: SchemeSettings = field(default_factory=SchemeSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
     backend: str = "simulated"
     simulated: SimDeviceSettings = field(default_factory=SimDeviceSettings)
@@ -98,10 +100,28 @@ def _check_gains(path, model: PhantomOmni, kp, kd, torque_limit) -> None:
                                   f"{torque_limit[i] / (m_max[i] * error):.4g}")
 
 
+def _read_scheme(ctl: Section, name: str | None) -> SchemeSettings:
+    chosen = ctl.string("scheme", "paper", choices=SCHEMES)
+    td = ctl.section("tdpa")
+    tdpa = TdpaSettings(passivity_control=td.boolean("passivity_control", True),
+                        drift_compensation=td.boolean("drift_compensation", True),
+                        drift_gain=td.number("drift_gain", 2.0, nonneg=True, maximum=100.0),
+                        drift_max_speed=td.number("drift_max_speed", 0.5, nonneg=True, maximum=10.0))
+    td.done()
+    wv = ctl.section("wave")
+    wave = WaveSettings(impedance=wv.vector("impedance", default=[0.1, 0.1, 0.05], positive=True, maximum=100.0),
+                        filter_hz=wv.number("filter_hz", 15.0, positive=True, maximum=1000.0),
+                        drift_correction=wv.boolean("drift_correction", True),
+                        drift_gain=wv.number("drift_gain", 2.0, nonneg=True, maximum=100.0))
+    wv.done()
+    return SchemeSettings(name=name or chosen, tdpa=tdpa, wave=wave)
+
+
 def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, ...] = ("network",),
-                     rate_hz: float | None = None) -> SideConfig:
+                     rate_hz: float | None = None, scheme: str | None = None) -> SideConfig:
     """Read a master or slave config.  ``extra_sections`` are handed back raw (daemon settings).
-    ``rate_hz``: the command line's ``--rate-hz``, laid over the file's ``rate_hz``."""
+    ``rate_hz``: the command line's ``--rate-hz``, laid over the file's ``rate_hz``; ``scheme``:
+    ``--scheme``, laid over ``control.scheme``."""
     if role not in ROLES:
         raise ValueError(role)
     top = Section(load_yaml(path), path, overlay={"rate_hz": rate_hz}, overlay_names={"rate_hz": "--rate-hz"})
@@ -117,6 +137,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     else:
         thresholds = Thresholds.degrees(3, 7, 7)
     hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True, maximum=0.5)
+    schemes = _read_scheme(ctl, scheme)
     ctl.done()
     est = top.section("estimator")
     bw = est.number("bandwidth_hz", 20.0, positive=True)
@@ -163,6 +184,6 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     extra = {name: top.section(name) for name in extra_sections}  # handed back raw, checked by their reader
     top.done()
     return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,
-                      estimator_bandwidth_hz=bw, hold_damping=hold, gravity_compensation=gravity,
+                      estimator_bandwidth_hz=bw, hold_damping=hold, gravity_compensation=gravity, scheme=schemes,
                       model=model, backend=backend,
                       simulated=sim_s, openhaptics=oh_s, extra=extra)

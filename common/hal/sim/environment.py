@@ -132,6 +132,18 @@ class Obstacles:
         return (out[0], out[1], out[2])
 
 
+def describe(items) -> list[dict]:
+    """Obstacles as the plain dicts of ``Device.scene()`` (for a 3D view)."""
+    out = []
+    for item in items:
+        if isinstance(item, Sponge):
+            out.append({"type": "sponge", "point": list(item.point), "normal": list(item.normal),
+                        "stiffness": item.stiffness})
+        elif isinstance(item, JointWall):
+            out.append({"type": "joint_wall", "joint": item.joint + 1, "position": item.position, "side": item.side})
+    return out
+
+
 # ---------------------------------------------------------------------------
 # Master environment: the operator's hand
 # ---------------------------------------------------------------------------

@@ -271,6 +271,11 @@ class SimulatedOmni(Device):
             self._feel(clipped, now - self.t_origin)  # the hand feels what the device applies
         return status
 
+    def scene(self) -> list[dict]:
+        from .environment import Obstacles, describe
+        env = self.environment
+        return describe(env.items) if isinstance(env, Obstacles) else []
+
     def true_position(self) -> Vec3:
         return (self.q[0], self.q[1], self.q[2])
 
