@@ -22,7 +22,12 @@ HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 16
 def clip3(tau: Vec3, limit: Vec3 | None) -> Vec3:
     if limit is None:
         return tau
-    return tuple(-lim if t < -lim else (lim if t > lim else t) for t, lim in zip(tau, limit))  # type: ignore
+    t0, t1, t2 = tau
+    l0, l1, l2 = limit
+    if -l0 <= t0 <= l0 and -l1 <= t1 <= l1 and -l2 <= t2 <= l2:  # the usual case, one test per joint
+        return tau
+    return (-l0 if t0 < -l0 else (l0 if t0 > l0 else t0), -l1 if t1 < -l1 else (l1 if t1 > l1 else t1),
+            -l2 if t2 < -l2 else (l2 if t2 > l2 else t2))
 
 
 def slave_errors_against(m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3, tau: Vec3) -> SlaveOutput:

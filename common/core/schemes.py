@@ -80,10 +80,14 @@ class PortObserver:
     def take_peer(self, energy: Vec3) -> None:
         """The peer's E_in only ever grows; an older (smaller) value never lowers what we know."""
         p = self.peer_in
-        for i in range(3):
-            if energy[i] > p[i]:
-                p[i] = energy[i]
-            elif energy[i] < p[i]:
+        e0, e1, e2 = energy
+        if e0 >= p[0] and e1 >= p[1] and e2 >= p[2]:  # the usual case: it only grew
+            p[0], p[1], p[2] = e0, e1, e2
+            return
+        for i, e in enumerate(energy):
+            if e > p[i]:
+                p[i] = e
+            elif e < p[i]:
                 self.ignored += 1
 
     def w(self, i: int) -> float:
