@@ -179,14 +179,13 @@ class SlaveCore:
                                             self.observer.energy(), ZERO3))
         self.limit_reason = None
         self._event("state", now)
-        name = self.scheme.name
         if self.mode is SlaveMode.TRACKING:
+            name = self.scheme.name
             if name == "paper":
                 out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
                 tau = out.tau
-                obs, f = self.observer, self._f_prev
-                for i in range(3):  # observed only
-                    obs.account(i, f[i] * m.qd[i], dt)
+                f, v = self._f_prev, m.qd
+                self.observer.account3(f[0] * v[0], f[1] * v[1], f[2] * v[2], dt)  # observed only
                 g = gravity3(self.model.params.k, qs[1], qs[2])
                 tc = clip3(tau, self.torque_limit)  # what the device applies
                 self._f_prev = [tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]]
@@ -316,9 +315,11 @@ class MasterCore:
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
         err = self.latest
-        g = gravity3(self.law.model.params.k, qm[1], qm[2])
         paper = self.scheme.name == "paper"
-        g_part = g if self._gravity_always else ZERO3
+        # N̂(θm): what the torque carries beyond the scheme's coupling (paper, thresholded:
+        # none until a joint passes its threshold, so it is not even computed then)
+        g = gravity3(self.law.model.params.k, qm[1], qm[2]) if self._gravity_always else ZERO3
+        g_part = g
         if err is None or err.status != SlaveMode.TRACKING:
             # no feedback; with gravity_compensation "always" the stylus's weight stays carried
             tau = g_part
@@ -341,10 +342,11 @@ class MasterCore:
                 qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
                 out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
                 tau, self.e, self.active = out.tau, out.e, out.active
-                if not self._gravity_always:
-                    act = out.active
+                act = out.active
+                if not self._gravity_always and (act[0] or act[1] or act[2]):
+                    g = gravity3(self.law.model.params.k, qm[1], qm[2])
                     g_part = (g[0] if act[0] else 0.0, g[1] if act[1] else 0.0, g[2] if act[2] else 0.0)
-            else:
+            else:  # (tdpa, wave: g is N̂(θm), always carried)
                 c, self.e = coupling.master_coupling(self, qm, qmd, err, dt)
                 tau = (g[0] + c[0], g[1] + c[1], g[2] + c[2])
                 self.active = (True, True, True)
@@ -355,9 +357,13 @@ class MasterCore:
                 tau = (f[0] + a * (tau[0] - f[0]), f[1] + a * (tau[1] - f[1]), f[2] + a * (tau[2] - f[2]))
         # the observers count what the device can apply (its torque limits); the paper's
         # scheme is only observed: its torque goes out as eq 25 gives it (the device clips)
-        applied, wave = coupling.master_passivity(self, clip3(tau, self.torque_limit), g_part, qmd, dt)
-        if not paper:
-            tau = applied
+        if paper:  # observed only
+            tc = clip3(tau, self.torque_limit)
+            self.observer.account3((tc[0] - g_part[0]) * qmd[0], (tc[1] - g_part[1]) * qmd[1],
+                                   (tc[2] - g_part[2]) * qmd[2], dt)
+            wave = ZERO3
+        else:
+            tau, wave = coupling.master_passivity(self, clip3(tau, self.torque_limit), g_part, qmd, dt)
         self._tau = tau
         self.seq += 1
         h = self.seq % HISTORY

@@ -115,6 +115,22 @@ class PortObserver:
         else:
             self.e_in[i] -= power * dt
 
+    def account3(self, p0: float, p1: float, p2: float, dt: float) -> None:
+        """``account`` for the three joints at once (the observe-only path, every tick)."""
+        o, n = self.e_out, self.e_in
+        if p0 > 0.0:
+            o[0] += p0 * dt
+        else:
+            n[0] -= p0 * dt
+        if p1 > 0.0:
+            o[1] += p1 * dt
+        else:
+            n[1] -= p1 * dt
+        if p2 > 0.0:
+            o[2] += p2 * dt
+        else:
+            n[2] -= p2 * dt
+
     def energy(self) -> Vec3:
         e = self.e_in
         return (e[0], e[1], e[2])
