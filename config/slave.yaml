@@ -42,6 +42,7 @@ device:
     ramp_ms: 20               # ... over this long
     recover_ms: 100           # after a device error (warm motors, max velocity) the torque restarts from zero over this
     calibration_timeout_s: 30 # wait this long for calibration (stylus in the inkwell), then exit 2
+    servo_rt_priority: 60     # SCHED_FIFO for libHD's servo thread if it runs at ordinary priority (0: leave it)
 
 network:
   listen: 127.0.0.1:47002     # HOST:PORT this daemon binds

@@ -291,6 +291,7 @@ def test_the_slave_daemon_rides_through_recoverable_device_events(tmp_path, libp
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["device"] == "openhaptics" and s["exit_reason"] == "duration"
     assert s["device_diagnostics"]["fatal"] == "0x0000" and s["device_diagnostics"]["fault"] is None
+    assert s["device_diagnostics"]["servo_policy"] == ("SCHED_FIFO" if os.geteuid() == 0 else "SCHED_OTHER")
     header, rows = read_csv(tmp_path / "s.csv")
     tau = [max(abs(r[header.index(f"tau_s{j}")]) for r in rows) for j in (1, 2, 3)]
     assert all(0 < t <= 0.35 for t in tau)  # torque was commanded, after clipping

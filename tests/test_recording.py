@@ -171,3 +171,10 @@ def test_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path):
     assert rc == 0 and "5.0/5.0 s simulated" in tty and "100%" in tty
     pipe = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert pipe.returncode == 0 and "simulated" not in pipe.stderr and "\r" not in pipe.stderr
+    # teleop-study: its runs' bars (the two-delay study), its own in the schemes comparison
+    study = [str(BIN / "teleop-study"), "--scenario", SHORT, "--schemes", "paper,tdpa", "--delays", "0",
+             "--out", str(tmp_path / "cmp"), "--workers", "2"]
+    rc, tty = run_on_a_terminal(study, timeout=120)
+    assert rc == 0 and "schemes: 100%" in tty and "2/2" in tty
+    pipe = subprocess.run(study, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert pipe.returncode == 0 and "%|" not in pipe.stderr and "[2/2]" in pipe.stderr

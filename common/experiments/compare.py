@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -39,12 +40,24 @@ def run_compare(scenarios: list[str], schemes: list[str], delays: list[float], j
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     results = []
+    bar = None
+    if sys.stderr.isatty():  # a progress bar on a terminal, a line per run in a pipe
+        import shutil
+        from tqdm import tqdm
+        size = shutil.get_terminal_size()
+        bar = tqdm(total=len(jobs), unit="run", desc="schemes", file=sys.stderr, ncols=size.columns, nrows=size.lines)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for i, r in enumerate(pool.map(_point, jobs)):
             results.append(r)
             name = f"{r['scenario']}_{r['scheme']}_{int(r['delay_ms'])}ms.json"
             (out / "runs" / name).write_text(json.dumps(r["summary"], indent=1, sort_keys=True))
-            print(f"[{i + 1}/{len(jobs)}] {r['scenario']} {r['scheme']} {r['delay_ms']:g} ms", flush=True)
+            if bar is not None:
+                bar.update(1)
+            else:
+                print(f"[{i + 1}/{len(jobs)}] {r['scenario']} {r['scheme']} {r['delay_ms']:g} ms", file=sys.stderr,
+                      flush=True)
+    if bar is not None:
+        bar.close()
     (out / "compare.json").write_text(json.dumps([{k: v for k, v in r.items() if k != "series"} for r in results],
                                                  indent=1, sort_keys=True))
     _figures(results, out)

@@ -28,11 +28,14 @@
  * A begin that reports an error still opened the frame: hdEndFrame is always called.
  *
  * Force output is switched by the callback itself (request_force_output): hdEnable /
- * hdDisable run on the servo thread between frames, so no HD call of the Python thread
- * races the servo thread for the one error stack while the scheduler runs.
+ * hdDisable run on the servo thread between frames; calibration is checked by it too
+ * (request_calibration_check), so no HD call of the Python thread races the servo thread
+ * for the one error stack while the scheduler runs, and no hdScheduleSynchronous is needed.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <pthread.h>
+#include <sched.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <string.h>
@@ -90,7 +93,8 @@ static struct {
     int64_t timeout_ns, ramp_ns, recover_ns;
     double limit_mnm[3];
     HDenum calibration_style;
-} par = {20000000LL, 20000000LL, 100000000LL, {350.0, 350.0, 350.0}, 1u << 2};
+    int rt_priority;   /* SCHED_FIFO priority asked for the servo thread at its first tick; 0: leave it */
+} par = {20000000LL, 20000000LL, 100000000LL, {350.0, 350.0, 350.0}, 1u << 2, 60};
 
 /* Seqlocks: one writer each (command: the Python thread; reading: the servo thread). */
 static struct {
@@ -115,8 +119,11 @@ static atomic_uint last_error_code, fatal_code;
 static atomic_int last_error_internal, fatal_internal;
 static atomic_int force_request;          /* -1 none, 0 disable, 1 enable: Python -> servo */
 static atomic_int force_output;           /* what the servo thread last asked libHD for */
-static atomic_uint calibration_status;    /* written by calibration_callback */
+static atomic_uint calibration_status;    /* written by the servo callback on request */
+static atomic_int calibration_request;    /* Python -> servo: check (and update) at the next tick */
 static int64_t last_force_error_ns = INT64_MIN / 2;
+static atomic_int servo_policy = -1;      /* the servo thread's scheduling policy, seen at its first tick */
+static int first_tick_done;
 
 static int64_t now_ns(void) {
     struct timespec ts;
@@ -169,8 +176,25 @@ static void read_command(double out[3], int64_t *t_ns) {
 
 static double clampd(double v, double lim) { return v > lim ? lim : (v < -lim ? -lim : v); }
 
+/* The servo thread must not be preempted mid-frame (the device's watchdog cuts the forces
+ * when frames stall, and a callback held by the scheduler shows as a slow callback): where
+ * libHD left its thread at ordinary priority, ask for SCHED_FIFO above the control loop's
+ * (the daemons use 50).  Refused without the privilege: then it stays as it was. */
+static void first_tick(void) {
+    first_tick_done = 1;
+    int policy;
+    struct sched_param sp;
+    if (pthread_getschedparam(pthread_self(), &policy, &sp) != 0) return;
+    if (policy == SCHED_OTHER && par.rt_priority > 0) {
+        struct sched_param want = {.sched_priority = par.rt_priority};
+        if (pthread_setschedparam(pthread_self(), SCHED_FIFO, &want) == 0) policy = SCHED_FIFO;
+    }
+    atomic_store(&servo_policy, policy);
+}
+
 static HDCallbackCode servo_callback(void *unused) {
     (void)unused;
+    if (!first_tick_done) first_tick();
     int64_t t0 = now_ns();
     int req = atomic_exchange(&force_request, -1);
     if (req == 1) { hd.enable(HD_FORCE_OUTPUT); atomic_store(&force_output, 1); }
@@ -182,6 +206,11 @@ static HDCallbackCode servo_callback(void *unused) {
     hd.begin(hd.handle);
     drain_errors(t0);   /* the frame is open even when begin reported an error */
     hd.get_doublev(HD_CURRENT_JOINT_ANGLES, ang);
+    /* calibration, as the vendor's Calibration example does it from the servo thread:
+       checked inside a frame, updated after it when libHD says it needs an update */
+    int calib = atomic_load(&calibration_request);
+    HDenum calib_status = 0;
+    if (calib) calib_status = hd.check_calibration();
     read_command(tau, &t_cmd);
     double scale = 1.0;
     int64_t age = t0 - t_cmd;
@@ -203,6 +232,14 @@ static HDCallbackCode servo_callback(void *unused) {
     hd.set_doublev(HD_CURRENT_JOINT_TORQUE, tau);
     hd.end(hd.handle);
     drain_errors(t0);
+    if (calib) {
+        if (calib_status == HD_CALIBRATION_NEEDS_UPDATE) {
+            hd.update_calibration(par.calibration_style);
+            drain_errors(t0);
+        }
+        atomic_store(&calibration_status, calib_status);
+        atomic_store(&calibration_request, 0);
+    }
 
     unsigned s = atomic_load_explicit(&rd.seq, memory_order_relaxed);
     atomic_store_explicit(&rd.seq, s + 1, memory_order_relaxed);
@@ -219,24 +256,6 @@ static HDCallbackCode servo_callback(void *unused) {
     if (dt > atomic_load(&max_callback_ns)) atomic_store(&max_callback_ns, dt);
     if (dt > SLOW_CALLBACK_NS) atomic_fetch_add(&n_slow, 1);
     return HD_CALLBACK_CONTINUE;
-}
-
-/* Run by hdScheduleSynchronous, on the servo thread, as the vendor's Calibration example
- * does: check inside a frame, update (outside it) when libHD says it needs an update. */
-static HDCallbackCode calibration_callback(void *unused) {
-    (void)unused;
-    int64_t t = now_ns();
-    hd.begin(hd.handle);
-    drain_errors(t);
-    HDenum status = hd.check_calibration();
-    hd.end(hd.handle);
-    drain_errors(t);
-    if (status == HD_CALIBRATION_NEEDS_UPDATE) {
-        hd.update_calibration(par.calibration_style);
-        drain_errors(t);
-    }
-    atomic_store(&calibration_status, status);
-    return HD_CALLBACK_DONE;
 }
 
 /* ---- Python side ---------------------------------------------------------------- */
@@ -258,7 +277,10 @@ static void reset_state(void) {
     atomic_store(&last_error_internal, 0); atomic_store(&fatal_internal, 0);
     atomic_store(&force_request, -1); atomic_store(&force_output, 0);
     atomic_store(&calibration_status, 0);
+    atomic_store(&calibration_request, 0);
     last_force_error_ns = INT64_MIN / 2;
+    first_tick_done = 0;
+    atomic_store(&servo_policy, -1);
     memset(cmd.tau_mnm, 0, sizeof cmd.tau_mnm);
     cmd.t_ns = INT64_MIN / 2;
     memset(rd.angles, 0, sizeof rd.angles);
@@ -290,13 +312,16 @@ static PyObject *py_bind(PyObject *self, PyObject *args, PyObject *kw) {
 }
 
 static PyObject *py_configure(PyObject *self, PyObject *args, PyObject *kw) {
-    static char *names[] = {"timeout_s", "ramp_s", "recover_s", "limit_mnm", "calibration_style", NULL};
+    static char *names[] = {"timeout_s", "ramp_s", "recover_s", "limit_mnm", "calibration_style", "rt_priority",
+                            NULL};
     double timeout, ramp, recover, l0, l1, l2;
     unsigned int style;
+    int rt = 60;
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "ddd(ddd)I", names, &timeout, &ramp, &recover,
-                                     &l0, &l1, &l2, &style))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "ddd(ddd)I|i", names, &timeout, &ramp, &recover,
+                                     &l0, &l1, &l2, &style, &rt))
         return NULL;
+    par.rt_priority = rt < 0 ? 0 : (rt > 99 ? 99 : rt);
     if (!(timeout > 0 && ramp >= 0 && recover >= 0 && l0 >= 0 && l1 >= 0 && l2 >= 0)) {
         PyErr_SetString(PyExc_ValueError, "timeout_s > 0, ramp_s, recover_s and limits >= 0");
         return NULL;
@@ -320,10 +345,18 @@ static PyObject *py_callback_address(PyObject *self, PyObject *unused) {
     return PyLong_FromVoidPtr((void *)servo_callback);
 }
 
-static PyObject *py_calibration_address(PyObject *self, PyObject *unused) {
+/* request_calibration_check(): the servo callback checks (and updates) at its next tick and
+ * clears the request; poll calibration_pending() and read stats()["calibration"]. */
+static PyObject *py_request_calibration_check(PyObject *self, PyObject *unused) {
     (void)self; (void)unused;
     if (!hd.bound) return need_bound();
-    return PyLong_FromVoidPtr((void *)calibration_callback);
+    atomic_store(&calibration_request, 1);
+    Py_RETURN_NONE;
+}
+
+static PyObject *py_calibration_pending(PyObject *self, PyObject *unused) {
+    (void)self; (void)unused;
+    return PyBool_FromLong(atomic_load(&calibration_request));
 }
 
 static PyObject *py_set_command(PyObject *self, PyObject *args) {
@@ -381,7 +414,7 @@ static PyObject *py_stats(PyObject *self, PyObject *unused) {
         Py_DECREF(v); Py_DECREF(k);
     }
     return Py_BuildValue(
-        "{s:K,s:K,s:K,s:K,s:K,s:N,s:d,s:I,s:i,s:I,s:i,s:i,s:I}",
+        "{s:K,s:K,s:K,s:K,s:K,s:N,s:d,s:I,s:i,s:I,s:i,s:i,s:I,s:s}",
         "ticks", (unsigned long long)atomic_load(&n_ticks),
         "torque_frames", (unsigned long long)atomic_load(&n_torque_frames),
         "slow_callbacks", (unsigned long long)atomic_load(&n_slow),
@@ -394,7 +427,10 @@ static PyObject *py_stats(PyObject *self, PyObject *unused) {
         "fatal", atomic_load(&fatal_code),
         "fatal_internal", atomic_load(&fatal_internal),
         "force_output", atomic_load(&force_output),
-        "calibration", atomic_load(&calibration_status));
+        "calibration", atomic_load(&calibration_status),
+        "servo_policy", atomic_load(&servo_policy) == SCHED_FIFO ? "SCHED_FIFO" :
+                        (atomic_load(&servo_policy) == SCHED_RR ? "SCHED_RR" :
+                         (atomic_load(&servo_policy) < 0 ? "not yet run" : "SCHED_OTHER")));
 }
 
 /* health() -> (fatal code, force errors so far): the cheap per-tick check of read() */
@@ -417,8 +453,9 @@ static PyMethodDef methods[] = {
     {"configure", (PyCFunction)(void (*)(void))py_configure, METH_VARARGS | METH_KEYWORDS,
      "configure(timeout_s, ramp_s, recover_s, limit_mnm, calibration_style)"},
     {"callback_address", py_callback_address, METH_NOARGS, "address of the servo callback"},
-    {"calibration_address", py_calibration_address, METH_NOARGS,
-     "address of the calibration callback (for hdScheduleSynchronous)"},
+    {"request_calibration_check", py_request_calibration_check, METH_NOARGS,
+     "ask the servo callback to check the calibration (and update it if libHD asks) at its next tick"},
+    {"calibration_pending", py_calibration_pending, METH_NOARGS, "True until the servo has done the check"},
     {"set_command", py_set_command, METH_VARARGS, "set_command(t0, t1, t2): joint torque, mN*m, HD's joints"},
     {"latest", py_latest, METH_NOARGS, "the latest reading: (t, a0, a1, a2, u0, u1, u2, tick) or None"},
     {"request_force_output", py_request_force_output, METH_O,

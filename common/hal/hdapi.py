@@ -135,6 +135,9 @@ class HDLibrary:
         "hdGetErrorString": (["u"], "c_char_p"),
     }
     NO_ERRCHECK = {"hdGetErrorString", "hdGetCurrentDevice", "hdIsEnabled"}
+    # what the backend can do without (a minimal build or fake of libHD): the doctor's
+    # device strings, the style query (the Omni's inkwell style is assumed), the rest unused
+    OPTIONAL = {"hdGetCurrentDevice", "hdIsEnabled", "hdGetIntegerv", "hdGetString", "hdScheduleSynchronous"}
 
     def __init__(self, path: str | None = None) -> None:
         errors = []
@@ -166,6 +169,9 @@ class HDLibrary:
             try:
                 fn = getattr(lib, name)
             except AttributeError:
+                if name in self.OPTIONAL:
+                    setattr(self, name, None)
+                    continue
                 raise DeviceError(f"{self.path} lacks {name}: not a usable OpenHaptics HD library") from None
             fn.argtypes = [types[a] for a in argtypes]
             fn.restype = types[restype] if restype else None
@@ -204,12 +210,16 @@ class HDLibrary:
         return result
 
     def get_string(self, what: int) -> str:
+        if self.hdGetString is None:
+            return "unknown (no hdGetString)"
         raw = self.hdGetString(what)
         return raw.decode(errors="replace") if raw else ""
 
     def calibration_style(self) -> int:
         """The style to use among those the device supports, as the vendor's Calibration
         example picks it: auto over inkwell over encoder reset."""
+        if self.hdGetIntegerv is None:
+            return HD_CALIBRATION_INKWELL  # the Omni's and the Touch's
         styles = ctypes.c_int(0)
         self.hdGetIntegerv(HD_CALIBRATION_STYLE, ctypes.byref(styles))
         for style in (HD_CALIBRATION_AUTO, HD_CALIBRATION_INKWELL, HD_CALIBRATION_ENCODER_RESET):

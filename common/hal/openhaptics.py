@@ -8,8 +8,8 @@ seqlocks, and ramps the torque to zero on its own when the command is not refres
 
 Lifecycle (every step unwinds what the earlier ones did when a later one fails):
 configure: hdInitDevice, the calibration style, the servo callback scheduled, hdStartScheduler,
-then calibration checked *by the running servo loop* (hdScheduleSynchronous, as the
-vendor's Calibration example) and updated when it needs it, for up to
+then calibration checked *by the running servo loop* (inside its frame, as the vendor's
+Calibration example does from the servo thread) and updated when it needs it, for up to
 ``calibration_timeout_s``, with one message when it needs a person (stylus in the inkwell).
 activate / deactivate: force output switched on / off by the servo thread, the command zeroed.
 shutdown: force off, hdStopScheduler, hdUnschedule, hdDisable(HD_FORCE_OUTPUT), hdDisableDevice.
@@ -101,7 +101,8 @@ class OpenHapticsOmni(Device):
     def __init__(self, library: str | None = None, device_name: str | None = None,
                  torque_limit: Sequence[float] = (0.35, 0.35, 0.35), joint_map: JointMap | None = None,
                  watchdog_ms: float = 20.0, ramp_ms: float = 20.0, recover_ms: float = 100.0,
-                 calibration_timeout_s: float = 30.0, log: logging.Logger | None = None) -> None:
+                 calibration_timeout_s: float = 30.0, servo_rt_priority: int = 60,
+                 log: logging.Logger | None = None) -> None:
         super().__init__(tuple(torque_limit))  # type: ignore[arg-type]
         self.servo = _servo_module()
         self.hd = HDLibrary(library)
@@ -109,6 +110,7 @@ class OpenHapticsOmni(Device):
         self.joint_map = joint_map or JointMap()
         self.watchdog_s, self.ramp_s, self.recover_s = watchdog_ms / 1000.0, ramp_ms / 1000.0, recover_ms / 1000.0
         self.calibration_timeout_s = calibration_timeout_s
+        self.servo_rt_priority = servo_rt_priority
         self.log = log or logging.getLogger("teleop.device.openhaptics")
         self.handle: int | None = None
         self._sched: int | None = None
@@ -148,7 +150,8 @@ class OpenHapticsOmni(Device):
                    update_calibration=hd.address("hdUpdateCalibration"), handle=self.handle)
         lim = self.joint_map.device_limits(self.torque_limit)
         servo.configure(timeout_s=self.watchdog_s, ramp_s=self.ramp_s, recover_s=self.recover_s,
-                        limit_mnm=tuple(v * NM_TO_MNM for v in lim), calibration_style=self.calibration_style)
+                        limit_mnm=tuple(v * NM_TO_MNM for v in lim), calibration_style=self.calibration_style,
+                        rt_priority=self.servo_rt_priority)
         self._sched = hd.hdScheduleAsynchronous(servo.callback_address(), None, hdapi.HD_MAX_SCHEDULER_PRIORITY)
         hd.hdStartScheduler()
         self._scheduler_started = True
@@ -163,9 +166,15 @@ class OpenHapticsOmni(Device):
                 raise DeviceError(f"the OpenHaptics servo loop did not run within {timeout:g} s of hdStartScheduler")
             time.sleep(0.002)
 
-    def check_calibration(self) -> int:
+    def check_calibration(self, timeout: float = 1.0) -> int:
         """One calibration check by the running servo loop (updated there when libHD asks)."""
-        self.hd.hdScheduleSynchronous(self.servo.calibration_address(), None, hdapi.HD_DEFAULT_SCHEDULER_PRIORITY)
+        self.servo.request_calibration_check()
+        deadline = time.monotonic() + timeout
+        while self.servo.calibration_pending():
+            self._check_fatal()
+            if time.monotonic() > deadline:
+                raise DeviceError(f"the OpenHaptics servo loop did not check the calibration within {timeout:g} s")
+            time.sleep(0.001)
         self._check_fatal()
         self.calibration = self.servo.stats()["calibration"]
         return self.calibration

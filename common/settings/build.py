@@ -38,7 +38,7 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
                            torque_limit=oh.torque_limit,
                            joint_map=JointMap(oh.joint_sign, oh.joint_offset, oh.elbow),
                            watchdog_ms=oh.watchdog_ms, ramp_ms=oh.ramp_ms, recover_ms=oh.recover_ms,
-                           calibration_timeout_s=oh.calibration_timeout_s)
+                           calibration_timeout_s=oh.calibration_timeout_s, servo_rt_priority=oh.servo_rt_priority)
     me = scenario.model_error if scenario is not None else None
     plant = cfg.model.build(me.k_scale if me is not None else None)
     if cfg.role == "master":

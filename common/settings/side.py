@@ -52,6 +52,7 @@ class OpenHapticsSettings:
     ramp_ms: float = 20.0
     recover_ms: float = 100.0         # torque back from zero over this after a device error
     calibration_timeout_s: float = 30.0
+    servo_rt_priority: int = 60       # SCHED_FIFO for libHD's servo thread where it runs at ordinary priority
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         ramp_ms=oh.number("ramp_ms", 20.0, nonneg=True, maximum=1000.0),
         recover_ms=oh.number("recover_ms", 100.0, nonneg=True, maximum=5000.0),
         calibration_timeout_s=oh.number("calibration_timeout_s", 30.0, positive=True, maximum=3600.0),
+        servo_rt_priority=int(oh.number("servo_rt_priority", 60, nonneg=True, maximum=99, integer=True)),
         **joint_map,
     )
     oh.done()
