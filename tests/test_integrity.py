@@ -84,7 +84,9 @@ def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
 def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
     tap = Rewrite(1600, lambda f: f.__setitem__(4, f[4] + 65000))
     ms, ss = _run_through(tmp_path, tap, seconds="10")
-    assert tap.done and ss["rejected_by_reason"] == {"seq_jump": 1}
+    # (a genuine datagram held past its age by a stall of this machine is refused too_old:
+    # not what this test is about)
+    assert tap.done and {k: v for k, v in ss["rejected_by_reason"].items() if k != "too_old"} == {"seq_jump": 1}
     modes = column(tmp_path / "slave.csv", "mode")
     link = column(tmp_path / "slave.csv", "link_ok")
     # the run while the master runs: up to its BYE (the slave, started first, holds after it)

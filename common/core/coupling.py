@@ -67,6 +67,7 @@ def slave_tdpa(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3)
     core._f_prev = [tau[0] - g[0], tau[1] - g[1], tau[2] - g[2]]
     return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
 
+
 def slave_wave(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
     """Wave variables at the slave (Niemeyer & Slotine 2004), per joint: the incoming wave
     u low-pass filtered, corrected towards the master's position without ever gaining
@@ -76,7 +77,7 @@ def slave_wave(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3)
     k = core.model.params.k
     if core._r is None:
         core._r = list(core._ref) if core._ref is not None else list(qs)
-        core._u_f = list(m.wave)
+        core._u_f = [0.0, 0.0, 0.0]  # a filter at rest: it can only take energy out
     x, uf, obs = core._r, core._u_f, core.observer
     mb = mass_and_bias(k, qs[1], qs[2], 0.0, 0.0, 0.0, core.model.coriolis_form == "printed")
     mdiag = (mb[0], mb[3], mb[5])
@@ -109,6 +110,7 @@ def slave_wave(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3)
     core._v_out = (v_out[0], v_out[1], v_out[2])
     out = (tau[0], tau[1], tau[2])
     return out, slave_errors_against(m, qs, qsd, qsdd, out)
+
 
 def master_coupling(core, qm: Vec3, qmd: Vec3, err: SlaveErrors, dt: float) -> tuple[Vec3, Vec3]:
     """The torque of a scheme other than the paper's beyond gravity, and e_m."""

@@ -44,6 +44,7 @@ class Daemon:
         side.observe_delay = self.telemetry.delay
         self.delay_line = net.faults.delay_line()
         self.recorder = None
+        self._status_writer = None
         if run.record or run.foxglove_port:
             spec = {"kind": "mcap" if (run.record or "").endswith(".mcap") else "csv", "role": self.name,
                     "columns": list(side.COLUMNS),
@@ -199,13 +200,17 @@ class Daemon:
         if self.run_options.status_file:
             self._write_status("running")
 
-    def _write_status(self, state: str) -> None:
-        try:
-            write_json_atomic(self.run_options.status_file,
-                              status_record(self.name, state, self.telemetry.ticks, self._link_word(),
-                                            self.side.core.mode.name, self.exit_reason))
-        except OSError as exc:
-            self.log.warning("cannot write the status file %s: %s", self.run_options.status_file, exc.strerror)
+    def _write_status(self, state: str, wait: bool = False) -> None:
+        """The status file, written by a thread of its own: a rename behind a disk busy with
+        writeback (measured after an image build: 100-180 ms) must not stall the loop.  At
+        the end (``wait``) the last record is written before returning."""
+        record = status_record(self.name, state, self.telemetry.ticks, self._link_word(),
+                               self.side.core.mode.name, self.exit_reason)
+        if self._status_writer is None:
+            self._status_writer = StatusWriter(self.run_options.status_file, self.log)
+        self._status_writer.put(record)
+        if wait:
+            self._status_writer.close()
 
     # -- lifecycle -----------------------------------------------------------------
     def stop(self, reason: str) -> None:
@@ -327,8 +332,51 @@ class Daemon:
                 self.log.error("cannot write the summary %s: %s", self.run_options.summary_json, exc)
                 self.exit_code = 1
         if self.run_options.status_file:
-            self._write_status("stopped")
+            self._write_status("stopped", wait=True)
         self.log.info("%s stopped: %s after %d ticks", self.name, self.exit_reason, self.telemetry.ticks)
 
     def summary(self, now: float) -> dict:
         return daemon_summary(self, now)
+
+
+class StatusWriter:
+    """Writes the latest status record in a thread (only the newest waiting record is kept:
+    a status file says what is true now)."""
+
+    def __init__(self, path: str, log) -> None:
+        import threading
+        self.path, self.log = path, log
+        self._cond = threading.Condition()
+        self._pending: dict | None = None
+        self._closing = False
+        self._warned = False
+        self._thread = threading.Thread(target=self._run, name="status-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, record: dict) -> None:
+        with self._cond:
+            self._pending = record
+            self._cond.notify()
+
+    def close(self, timeout: float = 5.0) -> None:
+        with self._cond:
+            self._closing = True
+            self._cond.notify()
+        self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closing:
+                    self._cond.wait()
+                record, self._pending = self._pending, None
+                closing = self._closing
+            if record is not None:
+                try:
+                    write_json_atomic(self.path, record)
+                except OSError as exc:
+                    if not self._warned:  # said once: the run goes on without it
+                        self._warned = True
+                        self.log.warning("cannot write the status file %s: %s", self.path, exc.strerror or exc)
+            if closing and self._pending is None:
+                return
