@@ -114,7 +114,7 @@ static struct {
 /* Counters: written by the servo thread, read by Python (atomic loads, no tearing). */
 static atomic_ullong n_ticks, n_torque_frames, n_slow, n_watchdog_ticks, n_usage_errors;
 static atomic_ullong n_force_errors[N_FORCE_CODES];
-static atomic_llong max_callback_ns;
+static atomic_llong max_callback_ns, max_callback_cpu_ns;
 static atomic_uint last_error_code, fatal_code;
 static atomic_int last_error_internal, fatal_internal;
 static atomic_int force_request;          /* -1 none, 0 disable, 1 enable: Python -> servo */
@@ -124,6 +124,12 @@ static atomic_int calibration_request;    /* Python -> servo: check (and update)
 static int64_t last_force_error_ns = INT64_MIN / 2;
 static atomic_int servo_policy = -1;      /* the servo thread's scheduling policy, seen at its first tick */
 static int first_tick_done;
+
+static int64_t thread_cpu_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
 
 static int64_t now_ns(void) {
     struct timespec ts;
@@ -196,6 +202,7 @@ static HDCallbackCode servo_callback(void *unused) {
     (void)unused;
     if (!first_tick_done) first_tick();
     int64_t t0 = now_ns();
+    int64_t c0 = thread_cpu_ns();  /* wall minus CPU: time the thread was preempted, not holding */
     int req = atomic_exchange(&force_request, -1);
     if (req == 1) { hd.enable(HD_FORCE_OUTPUT); atomic_store(&force_output, 1); }
     else if (req == 0) { hd.disable(HD_FORCE_OUTPUT); atomic_store(&force_output, 0); }
@@ -253,7 +260,9 @@ static HDCallbackCode servo_callback(void *unused) {
     atomic_fetch_add(&n_ticks, 1);
     atomic_fetch_add(&n_torque_frames, 1);
     int64_t dt = now_ns() - t0;
+    int64_t dc = thread_cpu_ns() - c0;
     if (dt > atomic_load(&max_callback_ns)) atomic_store(&max_callback_ns, dt);
+    if (dc > atomic_load(&max_callback_cpu_ns)) atomic_store(&max_callback_cpu_ns, dc);
     if (dt > SLOW_CALLBACK_NS) atomic_fetch_add(&n_slow, 1);
     return HD_CALLBACK_CONTINUE;
 }
@@ -273,6 +282,7 @@ static void reset_state(void) {
     atomic_store(&n_watchdog_ticks, 0); atomic_store(&n_usage_errors, 0);
     for (int j = 0; j < N_FORCE_CODES; j++) atomic_store(&n_force_errors[j], 0);
     atomic_store(&max_callback_ns, 0);
+    atomic_store(&max_callback_cpu_ns, 0);
     atomic_store(&last_error_code, 0); atomic_store(&fatal_code, 0);
     atomic_store(&last_error_internal, 0); atomic_store(&fatal_internal, 0);
     atomic_store(&force_request, -1); atomic_store(&force_output, 0);
@@ -414,7 +424,7 @@ static PyObject *py_stats(PyObject *self, PyObject *unused) {
         Py_DECREF(v); Py_DECREF(k);
     }
     return Py_BuildValue(
-        "{s:K,s:K,s:K,s:K,s:K,s:N,s:d,s:I,s:i,s:I,s:i,s:i,s:I,s:s}",
+        "{s:K,s:K,s:K,s:K,s:K,s:N,s:d,s:d,s:I,s:i,s:I,s:i,s:i,s:I,s:s}",
         "ticks", (unsigned long long)atomic_load(&n_ticks),
         "torque_frames", (unsigned long long)atomic_load(&n_torque_frames),
         "slow_callbacks", (unsigned long long)atomic_load(&n_slow),
@@ -422,6 +432,7 @@ static PyObject *py_stats(PyObject *self, PyObject *unused) {
         "usage_errors", (unsigned long long)atomic_load(&n_usage_errors),
         "force_errors", force,
         "max_callback_s", (double)atomic_load(&max_callback_ns) * 1e-9,
+        "max_callback_cpu_s", (double)atomic_load(&max_callback_cpu_ns) * 1e-9,
         "last_error", atomic_load(&last_error_code),
         "last_error_internal", atomic_load(&last_error_internal),
         "fatal", atomic_load(&fatal_code),
