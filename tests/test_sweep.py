@@ -202,6 +202,16 @@ def test_a_bad_grid_is_one_line_naming_the_file_and_field_exit_2(tmp_path, text,
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_the_shipped_grids_are_valid(monkeypatch):
+    from common.experiments.sweep import points, read_grid
+    monkeypatch.chdir(ROOT)  # a grid names its files from the project's root
+    grids = sorted((ROOT / "config" / "sweeps").glob("*.yaml"))
+    assert grids
+    for g in grids:
+        grid = read_grid(str(g.relative_to(ROOT)))
+        assert len(points(grid)) >= 2
+
+
 def test_a_progress_bar_on_a_terminal_and_plain_lines_in_a_pipe(tmp_path):
     (tmp_path / "g.yaml").write_text("base: config/scenarios/paper.yaml\nduration_s: 1\ngrid:\n  delay_ms: [0, 100]\n")
     rc, text = run_on_a_terminal([str(BIN / "teleop-sweep"), "--grid", str(tmp_path / "g.yaml"), "--out",
