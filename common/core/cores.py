@@ -51,6 +51,7 @@ class SlaveCore:
         self.model = model
         self.gains = gains
         self.scheme = scheme or SchemeSettings()
+        self._paper = self.scheme.name == "paper"  # (the scheme is fixed for the core's life)
         self.torque_limit = torque_limit
         self.observer = PortObserver()
         self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's v'/v this tick (tdpa)
@@ -180,22 +181,22 @@ class SlaveCore:
         self.limit_reason = None
         self._event("state", now)
         if self.mode is SlaveMode.TRACKING:
-            name = self.scheme.name
-            if name == "paper":
+            if self._paper:
                 out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
                 tau = out.tau
                 f, v = self._f_prev, m.qd
                 self.observer.account3(f[0] * v[0], f[1] * v[1], f[2] * v[2], dt)  # observed only
                 g = gravity3(self.model.params.k, qs[1], qs[2])
                 tc = clip3(tau, self.torque_limit)  # what the device applies
-                self._f_prev = [tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]]
-            elif name == "tdpa":
+                f[0], f[1], f[2] = tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]
+            elif self.scheme.name == "tdpa":
                 tau, out = coupling.slave_tdpa(self, dt, m, qs, qsd, qsdd)
             else:
                 tau, out = coupling.slave_wave(self, dt, m, qs, qsd, qsdd)
         else:
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
-            self._f_prev = [0.0, 0.0, 0.0]
+            f = self._f_prev
+            f[0] = f[1] = f[2] = 0.0
             self._v_out = ZERO3
         self._tau = tau
         self.e = out.e
@@ -251,11 +252,12 @@ class MasterCore:
                  torque_limit: Vec3 | None = None) -> None:
         self.law = MasterLaw(model, gains, thresholds, slave_accel, gravity_compensation)
         self.scheme = scheme or SchemeSettings()
+        self._paper = self.scheme.name == "paper"  # (the scheme is fixed for the core's life)
         self.torque_limit = torque_limit
         self.observer = PortObserver()
         self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's F'/F this tick (tdpa)
         # paper with thresholded gravity: N̂ only on the active joints; the others always carry it
-        self._gravity_always = self.scheme.name != "paper" or gravity_compensation == "always"
+        self._gravity_always = not self._paper or gravity_compensation == "always"
         self._q_hist: list[Vec3 | None] = [None] * HISTORY
         self._qd_hist: list[Vec3 | None] = [None] * HISTORY
         self._v_f = [0.0, 0.0, 0.0]   # wave: the filtered returning wave
@@ -315,7 +317,7 @@ class MasterCore:
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
         err = self.latest
-        paper = self.scheme.name == "paper"
+        paper = self._paper
         # N̂(θm): what the torque carries beyond the scheme's coupling (paper, thresholded:
         # none until a joint passes its threshold, so it is not even computed then)
         g = gravity3(self.law.model.params.k, qm[1], qm[2]) if self._gravity_always else ZERO3
@@ -368,6 +370,7 @@ class MasterCore:
         self.seq += 1
         h = self.seq % HISTORY
         self._qdd_hist[h] = qmdd
-        self._q_hist[h] = qm
-        self._qd_hist[h] = qmd
+        if not paper:  # tdpa and wave reconstruct the slave's position from these
+            self._q_hist[h] = qm
+            self._qd_hist[h] = qmd
         return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd, self.observer.energy(), wave))

@@ -64,7 +64,7 @@ def slave_tdpa(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3)
     tau = clip3(core.law.compute((r[0], r[1], r[2]), (vp[0], vp[1], vp[2]), acc, qs, qsd, qsdd).tau,
                 core.torque_limit)
     g = gravity3(core.model.params.k, qs[1], qs[2])
-    core._f_prev = [tau[0] - g[0], tau[1] - g[1], tau[2] - g[2]]
+    f[0], f[1], f[2] = tau[0] - g[0], tau[1] - g[1], tau[2] - g[2]
     return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 def _point(job: tuple) -> dict:
     scenario_path, scheme, delay, jitter, loss, mcfg_path, scfg_path = job
     from ..settings import load_scenario, load_side_config
+    from .trace import COL
     from .virtual import run_virtual
     sc = load_scenario(scenario_path)
     m = load_side_config(mcfg_path, "master", scheme=scheme)
@@ -27,8 +28,9 @@ def _point(job: tuple) -> dict:
     res = run_virtual(sc, m, s, delay_ms=delay, jitter_ms=jitter, loss=loss, seed=7)
     tr = res.trace
     step = max(1, len(tr) // 2000)
-    series = {"t": tr[::step, 0].tolist(), "energy_m": tr[::step, 22].tolist(), "energy_s": tr[::step, 23].tolist(),
-              "gap1": (tr[::step, 1] - tr[::step, 4]).tolist()}
+    c = {name: tr[::step, COL[name]] for name in ("t", "energy_m", "energy_s", "q_m1", "q_s1")}
+    series = {"t": c["t"].tolist(), "energy_m": c["energy_m"].tolist(), "energy_s": c["energy_s"].tolist(),
+              "gap1": (c["q_m1"] - c["q_s1"]).tolist()}
     return {"scenario": sc.name, "scheme": scheme, "delay_ms": delay, "jitter_ms": jitter, "loss": loss,
             "summary": res.summary, "series": series}
 
@@ -42,10 +44,8 @@ def run_compare(scenarios: list[str], schemes: list[str], delays: list[float], j
     results = []
     bar = None
     if sys.stderr.isatty():  # a progress bar on a terminal, a line per run in a pipe
-        import shutil
-        from tqdm import tqdm
-        size = shutil.get_terminal_size()
-        bar = tqdm(total=len(jobs), unit="run", desc="schemes", file=sys.stderr, ncols=size.columns, nrows=size.lines)
+        from .progress import terminal_bar
+        bar = terminal_bar(len(jobs), unit="run", desc="schemes")
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for i, r in enumerate(pool.map(_point, jobs)):
             results.append(r)

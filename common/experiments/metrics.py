@@ -6,6 +6,9 @@ import math
 
 import numpy as np
 
+from ..model.dynamics import gravity3
+from .trace import COL
+
 JOINTS = (0, 1, 2)
 
 
@@ -128,11 +131,12 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     ``drift_after_contact_rad``: |theta_m - theta_s| per joint over the last second, when
     the run ends at rest after its last contact.
     """
-    t = trace[:, 0]
-    qm, qs = trace[:, 1:4], trace[:, 4:7]
-    tau_h, env = trace[:, 16:19], trace[:, 24:27]
-    energy_m, energy_s = trace[:, 22], trace[:, 23]
-    contact = trace[:, 19] > 0.5
+    def cols(prefix):
+        return trace[:, [COL[f"{prefix}{j}"] for j in (1, 2, 3)]]
+    t = trace[:, COL["t"]]
+    qm, qs, tau_h, env = cols("q_m"), cols("q_s"), cols("tau_h"), cols("tau_env")
+    energy_m, energy_s = trace[:, COL["energy_m"]], trace[:, COL["energy_s"]]
+    contact = trace[:, COL["contact"]] > 0.5
     dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
     after = t >= startup_s
     gap = qm - qs
@@ -142,9 +146,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
         out["position_error_rad"][f"joint{j + 1}"] = {
             "free_rms": round(float(np.sqrt((free ** 2).mean())), 6) if free.size else None,
             "contact_rms": round(float(np.sqrt((touch ** 2).mean())), 6) if touch.size else None}
-    g = np.zeros_like(qm)
-    g[:, 1] = k[7] * np.cos(qm[:, 1]) + k[9] * (qm[:, 1] - math.pi / 2)
-    g[:, 2] = k[8] * np.sin(qm[:, 2])
+    g = np.array([gravity3(k, q2, q3) for q2, q3 in qm[:, 1:3].tolist()])  # N̂(θm), the model's one definition
     feel = tau_h - g
     shift = int(round(back_delay_s / dt))
     env_then = np.concatenate((np.zeros((shift, 3)), env[: len(env) - shift])) if shift else env

@@ -11,7 +11,6 @@ merit as virtual mode plus both daemons' own summaries.
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import subprocess
 import sys
@@ -49,10 +48,9 @@ def run_realtime(args, scenario, mcfg, scfg) -> int:
     t0 = time.monotonic()
     bar = None
     if not args.quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=round(duration), unit="s", desc="realtime (both daemons)", file=sys.stderr,
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]",
-                   ncols=shutil.get_terminal_size().columns, nrows=shutil.get_terminal_size().lines)
+        from .progress import terminal_bar
+        bar = terminal_bar(round(duration), unit="s", desc="realtime (both daemons)",
+                           bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
     next_line = t0 + 10.0
     try:
         while any(p.poll() is None for p in procs.values()):

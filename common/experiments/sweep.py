@@ -195,10 +195,8 @@ def metrics(summary: dict) -> dict:
 def _bar(total: int, quiet: bool):
     if quiet or not sys.stderr.isatty():
         return None
-    import shutil
-    from tqdm import tqdm
-    size = shutil.get_terminal_size()
-    return tqdm(total=total, unit="point", desc="sweep", file=sys.stderr, ncols=size.columns, nrows=size.lines)
+    from .progress import terminal_bar
+    return terminal_bar(total, unit="point", desc="sweep")
 
 
 def _done(i: int, n: int, pt: dict, row: dict, bar, log) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e_m2", "e_m3",
                  "e_s1", "e_s2", "e_s3", "tau_s1", "tau_s2", "tau_s3", "tau_h1", "tau_h2", "tau_h3",
                  "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3")
+COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
 FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
 
 

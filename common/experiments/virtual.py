@@ -16,9 +16,7 @@ script at t = 0.
 from __future__ import annotations
 
 import logging
-import shutil
 import struct
-import sys
 import time
 from dataclasses import dataclass
 
@@ -93,12 +91,10 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     wall0 = time.perf_counter()
     bar = None
     if progress:  # on a terminal only (the caller decides): simulated seconds, with the rate
-        from tqdm import tqdm
-        bar = tqdm(total=round(n * dt, 3), unit="s", unit_scale=False, desc=f"virtual {scenario.name}",
-                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]",
-                   file=sys.stderr, leave=True,
-                   ncols=shutil.get_terminal_size().columns,  # (an unsized terminal says 0: then 80 x 24)
-                   nrows=shutil.get_terminal_size().lines)
+        from .progress import terminal_bar
+        bar = terminal_bar(round(n * dt, 3), unit="s", unit_scale=False, desc=f"virtual {scenario.name}", leave=True,
+                           bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated "
+                                      "[{elapsed}<{remaining}]")
     # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
     m_tick, m_recv, s_tick, s_recv = master.tick, master.receive_datagram, slave.tick, slave.receive_datagram
     m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive

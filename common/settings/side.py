@@ -103,17 +103,17 @@ def _check_gains(path, model: PhantomOmni, kp, kd, torque_limit) -> None:
 
 def _read_scheme(ctl: Section, name: str | None) -> SchemeSettings:
     chosen = ctl.string("scheme", "paper", choices=SCHEMES)
-    td = ctl.section("tdpa")
-    tdpa = TdpaSettings(passivity_control=td.boolean("passivity_control", True),
-                        drift_compensation=td.boolean("drift_compensation", True),
-                        drift_gain=td.number("drift_gain", 2.0, nonneg=True, maximum=100.0),
-                        drift_max_speed=td.number("drift_max_speed", 0.5, nonneg=True, maximum=10.0))
+    td, T = ctl.section("tdpa"), TdpaSettings()  # the defaults are the settings classes' own
+    tdpa = TdpaSettings(passivity_control=td.boolean("passivity_control", T.passivity_control),
+                        drift_compensation=td.boolean("drift_compensation", T.drift_compensation),
+                        drift_gain=td.number("drift_gain", T.drift_gain, nonneg=True, maximum=100.0),
+                        drift_max_speed=td.number("drift_max_speed", T.drift_max_speed, nonneg=True, maximum=10.0))
     td.done()
-    wv = ctl.section("wave")
-    wave = WaveSettings(impedance=wv.vector("impedance", default=[0.1, 0.1, 0.05], positive=True, maximum=100.0),
-                        filter_hz=wv.number("filter_hz", 15.0, positive=True, maximum=1000.0),
-                        drift_correction=wv.boolean("drift_correction", True),
-                        drift_gain=wv.number("drift_gain", 2.0, nonneg=True, maximum=100.0))
+    wv, W = ctl.section("wave"), WaveSettings()
+    wave = WaveSettings(impedance=wv.vector("impedance", default=list(W.impedance), positive=True, maximum=100.0),
+                        filter_hz=wv.number("filter_hz", W.filter_hz, positive=True, maximum=1000.0),
+                        drift_correction=wv.boolean("drift_correction", W.drift_correction),
+                        drift_gain=wv.number("drift_gain", W.drift_gain, nonneg=True, maximum=100.0))
     wv.done()
     return SchemeSettings(name=name or chosen, tdpa=tdpa, wave=wave)
 
@@ -167,16 +167,19 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
                      elbow=jm.string("elbow", "absolute", choices=("absolute", "relative")))
     jm.done()
     joint_map["joint_offset"] = tuple(math.radians(v) for v in joint_map["joint_offset"])
+    OH = OpenHapticsSettings()  # its defaults
     oh_s = OpenHapticsSettings(
         library=oh.string("library", None),
         device_name=oh.string("device_name", None),
         torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
                                maximum=MAX_TORQUE),
-        watchdog_ms=oh.number("watchdog_ms", 20.0, positive=True, maximum=200.0),
-        ramp_ms=oh.number("ramp_ms", 20.0, nonneg=True, maximum=1000.0),
-        recover_ms=oh.number("recover_ms", 100.0, nonneg=True, maximum=5000.0),
-        calibration_timeout_s=oh.number("calibration_timeout_s", 30.0, positive=True, maximum=3600.0),
-        servo_rt_priority=int(oh.number("servo_rt_priority", 60, nonneg=True, maximum=99, integer=True)),
+        watchdog_ms=oh.number("watchdog_ms", OH.watchdog_ms, positive=True, maximum=200.0),
+        ramp_ms=oh.number("ramp_ms", OH.ramp_ms, nonneg=True, maximum=1000.0),
+        recover_ms=oh.number("recover_ms", OH.recover_ms, nonneg=True, maximum=5000.0),
+        calibration_timeout_s=oh.number("calibration_timeout_s", OH.calibration_timeout_s, positive=True,
+                                        maximum=3600.0),
+        servo_rt_priority=int(oh.number("servo_rt_priority", OH.servo_rt_priority, nonneg=True, maximum=99,
+                                        integer=True)),
         **joint_map,
     )
     oh.done()
