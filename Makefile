@@ -11,7 +11,11 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test test-fast demo study compare compose bench clean
 
-$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c
+# the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours): an edit
+# rebuilds them; until then they run from their source, with a warning
+COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/hal/device.py common/model/compiled.py
+
+$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,sweep]'
@@ -19,6 +23,7 @@ $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c 
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
 	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
 	  $(PY) -c "import common.hal._hdservo" || { echo 'a C compiler is here but the OpenHaptics servo callback (common/hal/_hdservo.c) did not build'; exit 1; }; \
+	  $(PY) -c "from common.model import compiled, kernels; import sys; print('modules of the loop:', compiled.status()); sys.exit(0 if compiled.STATE['mode'] == 'compiled' or kernels.PURE_PYTHON else 'a C compiler is here but mypyc did not compile the loop modules')" || exit 1; \
 	fi
 	touch $(STAMP)
 

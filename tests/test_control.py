@@ -29,9 +29,12 @@ def test_ctc_with_exact_model_gives_qdd_equal_u(q, qd, u):
 
 
 def test_gains_and_thresholds_are_validated():
-    for kp, kd in [((0, 1, 1), (1, 1, 1)), ((1, 1, 1), (1, -1, 1)), ((1, 1, math.nan), (1, 1, 1)), ((1, 1), (1, 1, 1))]:
+    for kp, kd in [((0, 1, 1), (1, 1, 1)), ((1, 1, 1), (1, -1, 1)), ((1, 1, math.nan), (1, 1, 1))]:
         with pytest.raises(ValueError):
             Gains(kp, kd)
+    # not three numbers: refused by the check (source) or at the door by the compiled build
+    with pytest.raises((ValueError, TypeError)):
+        Gains((1, 1), (1, 1, 1))
     with pytest.raises(ValueError):
         Thresholds((0.1, -0.1, 0.1))
     assert Thresholds.degrees(3, 7, 7).eps == pytest.approx((math.radians(3), math.radians(7), math.radians(7)))

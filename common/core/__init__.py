@@ -3,3 +3,7 @@ safety tables, the master and slave cores (``cores``), the wire protocol endpoin
 hello and peer-restart policy (``protocol``), the injected-delay line (``delay``) and the
 side (``side``): one object per role that runs a tick.  Every time-dependent call takes
 ``now``; nothing here opens a socket, reads a clock or starts an event loop."""
+
+from ..model import compiled as _compiled
+
+_compiled.install()  # before any module of this package: a stale compiled module never runs

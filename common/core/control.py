@@ -38,6 +38,8 @@ def _vec3(name: str, values: Sequence[float]) -> Vec3:
 class Gains:
     """Per-joint PD gains of u = q''_d + Kd e' + Kp e (eq 16): Kp in 1/s^2, Kd in 1/s."""
 
+    # three floats, checked here (the compiled build refuses anything but a tuple of three
+    # floats at the door, with a TypeError, before this check)
     kp: Vec3
     kd: Vec3
 

@@ -184,19 +184,19 @@ class SlaveCore:
             if self._paper:
                 out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
                 tau = out.tau
-                f, v = self._f_prev, m.qd
-                self.observer.account3(f[0] * v[0], f[1] * v[1], f[2] * v[2], dt)  # observed only
+                fp, v = self._f_prev, m.qd  # the port's force of the last tick, the master's velocity
+                self.observer.account3(fp[0] * v[0], fp[1] * v[1], fp[2] * v[2], dt)  # observed only
                 g = gravity3(self.model.params.k, qs[1], qs[2])
                 tc = clip3(tau, self.torque_limit)  # what the device applies
-                f[0], f[1], f[2] = tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]
+                fp[0], fp[1], fp[2] = tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]
             elif self.scheme.name == "tdpa":
                 tau, out = coupling.slave_tdpa(self, dt, m, qs, qsd, qsdd)
             else:
                 tau, out = coupling.slave_wave(self, dt, m, qs, qsd, qsdd)
         else:
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
-            f = self._f_prev
-            f[0] = f[1] = f[2] = 0.0
+            fp = self._f_prev
+            fp[0] = fp[1] = fp[2] = 0.0
             self._v_out = ZERO3
         self._tau = tau
         self.e = out.e

@@ -11,6 +11,7 @@ import math
 
 from ..model.dynamics import gravity3, mass_and_bias
 from .control import SlaveOutput
+from .messages import MasterState, SlaveErrors
 from .messages import new as _new
 from .schemes import limit_wave, wave_alpha
 

@@ -224,7 +224,7 @@ class Endpoint:
         elif check != crc(body):
             return [self._reject("integrity")]
         d = decode(body, self.bounds)  # the format, then plausibility (wire, plausibility)
-        if type(d) is str:
+        if isinstance(d, str):
             return [self._reject(d)]
         mtype, session, echo, seq, t_send, answers = d[:6]
         if mtype != HELLO and mtype != BYE and mtype != self.expect:

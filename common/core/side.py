@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import logging
 from math import isfinite
-from typing import Callable
+from typing import Any, Callable, ClassVar
 
+from ..model import compiled
 from .cores import MasterCore, SlaveCore, command
 from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, Rejected, StateReceived
 
@@ -42,13 +43,13 @@ NOT_STARTED = 1e12  # a scenario time origin far in the future: the script stays
 class Side:
     """What both roles share; ``MasterSide`` and ``SlaveSide`` fill in the role."""
 
-    role = ""
-    COLUMNS: tuple[str, ...] = ()
-    FORMATS: tuple[str, ...] = ()
+    role: ClassVar[str] = ""
+    COLUMNS: ClassVar[tuple[str, ...]] = ()
+    FORMATS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, core: MasterCore | SlaveCore, endpoint: Endpoint, device,
                  log: logging.Logger | None = None) -> None:
-        self.core = core
+        self.core: Any = core  # a MasterCore or a SlaveCore: the role's subclass knows which
         self.endpoint = endpoint
         self.device = device
         self.log = log or logging.getLogger(f"teleop.{self.role}")
@@ -69,21 +70,20 @@ class Side:
     # -- datagrams in ------------------------------------------------------------------
     def receive_datagram(self, data: bytes, now: float) -> None:
         for ev in self.endpoint.receive_datagram(data, now):
-            t = type(ev)
-            if t is StateReceived or t is ErrorsReceived:
+            if isinstance(ev, (StateReceived, ErrorsReceived)):
                 if self.observe_delay is not None:
                     self.observe_delay(ev.delay)
                 self._take(ev.msg, now)
-            elif t is PeerSession:
+            elif isinstance(ev, PeerSession):
                 if ev.restarted:
                     self.log.warning("peer restarted (new session %x): tracking resets", ev.session)
                     self.core.link_lost(now)
                 else:
                     self.log.info("peer session %x", ev.session)
-            elif t is PeerBye:
+            elif isinstance(ev, PeerBye):
                 self.log.info("peer said bye: link closed, device to its safe state")
                 self.core.link_lost(now)
-            elif t is Rejected and ev.reason not in BENIGN_REASONS:
+            elif isinstance(ev, Rejected) and ev.reason not in BENIGN_REASONS:
                 self._rejected(ev.reason, now)
 
     def _rejected(self, reason: str, now: float) -> None:
@@ -159,7 +159,7 @@ class Side:
         if self.faults == 1 or self.faults % 1000 == 0:
             self.log.error("non-finite torque %s: %s (faults so far: %d)", tau, what, self.faults)
 
-    SAFE_STATE = ""
+    SAFE_STATE: ClassVar[str] = ""
 
     def _safe_torque(self, now: float):
         raise NotImplementedError
@@ -201,7 +201,7 @@ class Side:
     def summary(self) -> dict:
         dev = self.device
         return {"core_stale": self.core.stale, "faults": self.faults, "fault_log": self.fault_log, "device": dev.name,
-                "physics_step": dev.kernel, "link_ups": self.link_ups, "link_downs": self.link_downs}
+                "physics_step": dev.kernel, "loop_modules": compiled.status(), "link_ups": self.link_ups, "link_downs": self.link_downs}
 
 
 class MasterSide(Side):
@@ -213,10 +213,10 @@ class MasterSide(Side):
     (``"first_tick"``, the virtual runner, whose traces count time from there).
     """
 
-    role = "master"
-    COLUMNS = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
+    role: ClassVar[str] = "master"
+    COLUMNS: ClassVar[tuple[str, ...]] = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
                "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3", "energy_m")
-    FORMATS = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",)
+    FORMATS: ClassVar[tuple[str, ...]] = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",)
 
     def __init__(self, core: MasterCore, endpoint: Endpoint, device, log: logging.Logger | None = None,
                  script_start: str = "link_up") -> None:
@@ -228,7 +228,7 @@ class MasterSide(Side):
         # the simulated operator holds its start pose until its script starts
         device.start_scenario(NOT_STARTED)
 
-    SAFE_STATE = "zero torque (the operator holds the master)"
+    SAFE_STATE: ClassVar[str] = "zero torque (the operator holds the master)"
 
     def _safe_torque(self, now: float):
         return ZERO
@@ -277,14 +277,14 @@ class SlaveSide(Side):
     ``ref_age_ms`` how old it is on this host's clock, so the delay is visible per tick.
     """
 
-    role = "slave"
-    COLUMNS = ("q_s1", "q_s2", "q_s3", "tau_s1", "tau_s2", "tau_s3", "contact", "e_s1", "e_s2", "e_s3",
+    role: ClassVar[str] = "slave"
+    COLUMNS: ClassVar[tuple[str, ...]] = ("q_s1", "q_s2", "q_s3", "tau_s1", "tau_s2", "tau_s3", "contact", "e_s1", "e_s2", "e_s3",
                "contact_mask", "mode", "answers", "q_ref1", "q_ref2", "q_ref3", "ref_age_ms", "faults",
                "qd_s1", "qd_s2", "qd_s3", "energy_s", "tau_env1", "tau_env2", "tau_env3")
-    FORMATS = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f", "%d") \
+    FORMATS: ClassVar[tuple[str, ...]] = ("%.7g",) * 6 + ("%d",) + ("%.7g",) * 3 + ("%d", "%d", "%d") + ("%.7g",) * 3 + ("%.3f", "%d") \
         + ("%.7g",) * 3 + ("%.9g",) + ("%.7g",) * 3
 
-    SAFE_STATE = "the slave holds (gravity compensation with damping), never zero torque while a joint can fall"
+    SAFE_STATE: ClassVar[str] = "the slave holds (gravity compensation with damping), never zero torque while a joint can fall"
 
     def _safe_torque(self, now: float):
         self.core.trip("non-finite torque", now)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.delay import DelayLine
+from ..model import compiled
 from ..core.protocol import Endpoint
 from ..settings.build import build_device, build_side
 from ..settings.network import read_net
@@ -54,13 +55,28 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
                     hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
 
 
+def _tampered(receive, tamper, way: str):
+    def receive_tampered(data: bytes, now: float) -> None:
+        out = tamper(way, data, now)
+        if out is not None:
+            receive(out, now)
+    return receive_tampered
+
+
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
                 delay_ms: float | None = None, progress: bool = False, extra: bool = False,
-                jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None) -> RunResult:
+                jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None, on_rows=None,
+                tamper=None) -> RunResult:
     """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
     (``RunResult.extra``, ``EXTRA_COLUMNS``).  ``jitter_ms``, ``loss``, ``seed``: the delay
     lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
-    ``probe(t, master, slave)``: called after every tick (tests read the cores there)."""
+    ``probe(t, master, slave)``: called after every tick (tests read the cores there).
+    ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
+    the last call (float64, ``TRACE_COLUMNS`` per row): the CLI's trace writer formats them
+    while the loop goes on (``trace_writer``).
+    ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
+    ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
+    bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
     if master_cfg.rate_hz != slave_cfg.rate_hz:
         raise ConfigError(slave_cfg.path, "rate_hz",
                           f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
@@ -85,6 +101,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     s2m = DelayLine(delay_s, jitter_ms / 1000.0, loss, seed=seed + 1)
 
     rows = bytearray()
+    sent = 0  # bytes of rows handed to on_rows
     pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
     xrows = bytearray() if extra else None
     xpack = struct.Struct("%dd" % len(EXTRA_COLUMNS)).pack
@@ -98,6 +115,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
     m_tick, m_recv, s_tick, s_recv = master.tick, master.receive_datagram, slave.tick, slave.receive_datagram
     m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive
+    if tamper is not None:
+        m_recv, s_recv = _tampered(m_recv, tamper, "slave->master"), _tampered(s_recv, tamper, "master->slave")
     m_true, s_true = mdev.true_position, sdev.true_position
     mcore, score = master.core, slave.core
     m_obs, s_obs = mcore.observer.total, score.observer.total
@@ -120,8 +139,14 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
             xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
         if probe is not None:
             probe(t, master, slave)
-        if bar is not None and (i & 4095) == 0 and i:
-            bar.update(4096 * dt)
+        if (i & 4095) == 4095:
+            if on_rows is not None:
+                on_rows(bytes(rows[sent:]))
+                sent = len(rows)
+            if bar is not None:
+                bar.update(4096 * dt)
+    if on_rows is not None and sent < len(rows):
+        on_rows(bytes(rows[sent:]))
     if bar is not None:
         bar.n = round(n * dt, 3)
         bar.refresh()
@@ -140,6 +165,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         "scheme": {"name": master_cfg.scheme.name, "jitter_ms": jitter_ms, "loss": loss,
                    **scheme_metrics(rec, master_cfg.model.build().params.k, delay_s, scenario.startup_s)},
         "master_stale": mcore.stale, "slave_stale": score.stale, "physics_step": sdev.kernel,
+        "loop_modules": compiled.status(),
         "wire": {"master_tx": mc.tx, "master_rx_accepted": mc.rx_accepted, "master_rx_rejected": mc.rx_rejected,
                  "slave_tx": sc.tx, "slave_rx_accepted": sc.rx_accepted, "slave_rx_rejected": sc.rx_rejected,
                  "datagrams_per_tick": round((mc.rx + sc.rx) / n, 4) if n else 0.0},

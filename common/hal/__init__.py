@@ -3,6 +3,10 @@ implements (``device``), a registry that imports a backend only when it is asked
 name, and the backends: ``sim`` (a simulated Phantom Omni and its environment) and
 ``openhaptics`` (libHD).  Imports only ``common.model``."""
 
+from ..model import compiled as _compiled
+
+_compiled.install()  # before any module of the group (common.hal.sim.*): a stale compiled module never runs
+
 from .device import (BACKENDS, TRANSITIONS, Device, DeviceError, JointReading, Lifecycle, Status,
                      backend_class, make_device)
 

@@ -23,6 +23,12 @@ import importlib
 import math
 from typing import Any, Callable, NamedTuple
 
+try:
+    from mypy_extensions import mypyc_attr
+except ImportError:  # the decorator speaks only to the compiler (common.model.compiled)
+    def mypyc_attr(*args: Any, **kwargs: Any) -> Callable[[Any], Any]:  # type: ignore[misc]
+        return lambda cls: cls
+
 Vec3 = tuple[float, float, float]
 
 # The Phantom Omni's figures, shared by its backends.
@@ -76,6 +82,7 @@ class JointReading(NamedTuple):
     status: Status
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # the backends outside the compiled group subclass it
 class Device:
     """Base class of HAL backends.  Subclasses implement ``read``, ``write`` and the ``_on_*``
     hooks; everything else here has a meaning on every backend, so the caller never asks

@@ -141,10 +141,7 @@ class JointLimits:
             cons.append((0.0, -1.0, 1.0, 1.0) if q3_hi < hi[2] else (0.0, 0.0, 1.0, 1.0))
         if not cons:
             return True
-        if k is None:
-            m = (1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
-        else:
-            m = mass_and_bias(k, q[1], q[2], 0.0, 0.0, 0.0)[:6]
+        m: Sequence[float] = (1.0, 0.0, 0.0, 1.0, 0.0, 1.0) if k is None else mass_and_bias(k, q[1], q[2], 0.0, 0.0, 0.0)
         d = impact(m, cons, qd)
         e1 = 1.0 + restitution
         qd[0] -= e1 * d[0]
@@ -181,7 +178,7 @@ def impact(m: Sequence[float], cons: list, v: Sequence[float]) -> tuple[float, f
     times a_i), complementary (mu_i > 0 only where n_i . (v - Delta) = 0).  Solved exactly
     by trying the active sets, smallest first."""
     n = [(c[0] * c[3], c[1] * c[3], c[2] * c[3]) for c in cons]
-    w = [solve_sym3(*m, *ni) for ni in n]
+    w = [solve_sym3(m[0], m[1], m[2], m[3], m[4], m[5], ni[0], ni[1], ni[2]) for ni in n]
     b = [ni[0] * v[0] + ni[1] * v[1] + ni[2] * v[2] for ni in n]
     if all(x <= 0.0 for x in b):
         return (0.0, 0.0, 0.0)
@@ -218,7 +215,8 @@ _UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 
 def mass_matrix6(k: Sequence[float], q2: float, q3: float) -> tuple[float, float, float, float, float, float]:
     """The six distinct entries of M (m11, m12, m13, m22, m23, m33), eq 5 (from ``mass_and_bias``)."""
-    return mass_and_bias(k, q2, q3, 0.0, 0.0, 0.0)[:6]
+    r = mass_and_bias(k, q2, q3, 0.0, 0.0, 0.0)
+    return (r[0], r[1], r[2], r[3], r[4], r[5])
 
 
 def coriolis_entries(k: Sequence[float], q2: float, q3: float,
@@ -248,7 +246,8 @@ def coriolis_entries(k: Sequence[float], q2: float, q3: float,
 def bias_terms(k: Sequence[float], q2: float, q3: float,
                qd1: float, qd2: float, qd3: float, printed: bool = False) -> tuple[float, float, float]:
     """C(q, q') q' + N(q) as three floats (from ``mass_and_bias``)."""
-    return mass_and_bias(k, q2, q3, qd1, qd2, qd3, printed)[6:]
+    r = mass_and_bias(k, q2, q3, qd1, qd2, qd3, printed)
+    return (r[6], r[7], r[8])
 
 
 def mass_and_bias(k: Sequence[float], q2: float, q3: float, qd1: float, qd2: float, qd3: float,

@@ -18,6 +18,7 @@ import signal
 import socket
 import time
 
+from ..model import compiled
 from ..hal.device import DeviceError
 from ..settings.cli import RunOptions, StartError
 from ..settings.network import NetSettings
@@ -261,8 +262,8 @@ class Daemon:
         self._next_status = self.t_start + 1.0
         if self.run_options.status_file:
             self._write_status("starting")
-        self.log.info("%s up: listening on %s:%d, peer %s:%d, %.0f Hz, delay %.0f ms, timer %s",
-                      self.name, *net.listen, *net.peer, self.cfg.rate_hz, net.delay_ms, net.timer)
+        self.log.info("%s up: listening on %s:%d, peer %s:%d, %.0f Hz, delay %.0f ms, timer %s, loop modules %s",
+                      self.name, *net.listen, *net.peer, self.cfg.rate_hz, net.delay_ms, net.timer, compiled.status())
         # Everything built so far (config, model, the simulated operator's script table:
         # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
         # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.

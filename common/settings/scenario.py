@@ -76,8 +76,8 @@ def load_scenario(path: str | Path) -> Scenario:
         s.done()
     hand_sec = op.section("hand")
     hand = HandImpedance(
-        stiffness=hand_sec.vector("stiffness", default=list(HandImpedance.stiffness), positive=True),
-        damping=hand_sec.vector("damping", default=list(HandImpedance.damping), nonneg=True),
+        stiffness=hand_sec.vector("stiffness", default=list(HandImpedance().stiffness), positive=True),
+        damping=hand_sec.vector("damping", default=list(HandImpedance().damping), nonneg=True),
         gravity_support=hand_sec.number("gravity_support", 1.0, nonneg=True, maximum=2.0),
     )
     hand_sec.done()
@@ -120,8 +120,8 @@ def load_scenario(path: str | Path) -> Scenario:
     me = top.section("model_error")
     model_error = ModelError(
         k_scale=me.vector("k_scale", 10, default=[1.0] * 10, positive=True),
-        viscous=me.vector("viscous", default=list(ModelError.viscous), nonneg=True),
-        coulomb=me.vector("coulomb", default=list(ModelError.coulomb), nonneg=True),
+        viscous=me.vector("viscous", default=list(ModelError().viscous), nonneg=True),
+        coulomb=me.vector("coulomb", default=list(ModelError().coulomb), nonneg=True),
     )
     me.done()
     if top.has("slave_start_deg"):

@@ -11,14 +11,14 @@ import math
 import struct
 from array import array
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Any, Protocol, Sequence
 
 from ...model import kernels
 from ...model.dynamics import LINK_1, LINK_2, OmniParameters, gravity3, tip_jacobian
 from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
-_plant = kernels.plant
+_plant: Any = kernels.plant  # the module, or None where it was not built
 
 
 class Environment(Protocol):
@@ -196,6 +196,9 @@ class Operator:
         self._t_ref = -math.inf
         self._held: Vec3 = (0.0, 0.0, 0.0)
         self._spec = struct.pack("10d", *self._consts) if _plant is not None else None
+
+    def feel(self, tau: Vec3, t: float) -> None:
+        """The torque the device applies to the hand at ``t``: a scripted operator ignores it."""
 
     def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
         # The hand is sampled, not continuous: its torque is recomputed once per

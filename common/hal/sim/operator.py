@@ -27,8 +27,9 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
 
-from ...model.dynamics import gravity3
-from .environment import Operator
+from ...model.dynamics import OmniParameters, gravity3
+from .environment import HandImpedance, Operator
+from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
 
@@ -49,8 +50,10 @@ BLEND_S = 0.6  # s over which a withdrawal's start joins the plan's way out
 class ReactiveOperator(Operator):
     reactive = True
 
-    def __init__(self, *args, settings: ReactiveSettings = ReactiveSettings(), **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, motion: ReferenceMotion, hand: HandImpedance, plant_params: OmniParameters,
+                 resample_s: float = 1.0 / 1600.0, duration_s: float | None = None,
+                 settings: ReactiveSettings = ReactiveSettings()) -> None:
+        super().__init__(motion, hand, plant_params, resample_s, duration_s)
         self.settings = settings
         self._spec = None  # the per-joint weight support: the Python arithmetic
         self.s = 0.0                      # the script's clock: where in its plan the operator is

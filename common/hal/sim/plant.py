@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Sequence
+from typing import Any, Sequence
 
 from ...model import kernels
 from ...model.dynamics import JointLimits, PhantomOmni, mass_and_bias
@@ -35,7 +35,7 @@ from ..device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT, Device, Devi
 from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
-_plant = kernels.plant
+_plant: Any = kernels.plant  # the module, or None where it was not built
 _new = tuple.__new__
 _ZERO = (0.0, 0.0, 0.0)
 
