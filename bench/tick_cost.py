@@ -96,7 +96,8 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp())
     rec = TraceRecorder(str(tmp / "r.csv"), ("t",) + SlaveSide.COLUMNS + ("link_ok",),
                         ("%.6f",) + SlaveSide.FORMATS + ("%d",))
-    row = (1.0,) + (0.1,) * 6 + (0,) + (0.1,) * 3 + (0, 0, 5) + (0.1,) * 3 + (500.0,) + (1,)
+    # one slave row of the trace's shape, whatever its columns (an integer where the format says so)
+    row = (1.0,) + tuple(0 if f == "%d" else 0.1 for f in SlaveSide.FORMATS) + (1,)
     out["recording_one_row"] = timed(lambda: rec.add(row, 1.0))
     rec.close()
     # whole loop bodies: the Daemon's tick with a real UDP socket, recording on

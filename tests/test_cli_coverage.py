@@ -300,8 +300,12 @@ OTHER_PROGRAMS = {"--cpu-rt-runtime", "--host", "--port", "--nworkers", "--nthre
 
 def _documented_flags() -> set[str]:
     text = "".join((ROOT / p).read_text() for p in ("README.md", "docs/config.md", "docs/openhaptics.md",
-                                                    "docs/sweep.md", "docs/schemes.md"))
-    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)) - OTHER_PROGRAMS
+                                                    "docs/sweep.md", "docs/schemes.md", "docs/performance.md",
+                                                    "docs/recording.md", "docs/operator.md", "docs/wall.md"))
+    # the benchmark scripts' own flags are run by tests/test_bench.py
+    from test_bench import RUNS as BENCH_RUNS
+    bench = {a for _, args, _ in BENCH_RUNS for a in args if a.startswith("--")}
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text)) - OTHER_PROGRAMS - bench
 
 
 def _documented_keys() -> set[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -19,7 +20,8 @@ from ..settings.reader import EXIT_CONFIG, ConfigError
 from ..settings.scenario import MAX_DELAY_MS, load_scenario
 from ..core.schemes import SCHEMES
 from ..settings.side import load_side_config
-from .trace import write_summary, write_trace
+from .trace import write_summary
+from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
 
@@ -71,18 +73,30 @@ def main(argv: list[str] | None = None) -> int:
                  scenario.delay_ms if args.delay_ms is None else args.delay_ms)
         if args.record is not None and not args.record.endswith((".csv", ".mcap")):
             raise ConfigError("command line", "--record", f"must end in .csv or .mcap, got {args.record!r}")
-        res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty(),
-                          extra=bool(args.record and args.record.endswith(".mcap")))
+        # trace.csv and the figures are made by a process of their own while the loop runs
+        writer = TraceWriter(out, figures=not args.no_figures)
+        try:
+            res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty(),
+                              extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows)
+        except BaseException:
+            writer.abort()
+            raise
     except ConfigError as exc:
         print(f"teleop-experiment: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    write_trace(out / "trace.csv", res.trace)
-    write_summary(out / "summary.json", res.summary)
+    try:
+        write_summary(out / "summary.json", res.summary)
+    except OSError as exc:
+        writer.abort()
+        print(f"teleop-experiment: cannot write {out / 'summary.json'}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    try:
+        writer.finish(res.summary)
+    except RuntimeError as exc:  # the writer's own reason (a full disk, a figure that cannot be written)
+        print(f"teleop-experiment: {out}: {exc}", file=sys.stderr)
+        return 1
     if args.record:
-        record(Path(args.record), res, scenario, mcfg)
-    if not args.no_figures:
-        from .plot import plot_dir
-        plot_dir(out)
+        record(Path(args.record), res, scenario, mcfg, out / "trace.csv")
     for f in res.summary["faults"]:
         log.error("%s", f)
     log.info("%d ticks in %.2f s wall (%.1fx real time); wrote %s", res.summary["ticks"], res.wall_s,
@@ -90,9 +104,9 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def record(path: Path, res, scenario, mcfg) -> None:
+def record(path: Path, res, scenario, mcfg, trace_csv: Path) -> None:
     if path.suffix == ".csv":
-        write_trace(path, res.trace)
+        shutil.copyfile(trace_csv, path)  # the same rows: trace.csv as written
     else:
         from .trace import write_mcap
         n = write_mcap(path, res.trace, res.extra, mcfg.thresholds.eps,

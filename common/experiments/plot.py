@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -47,13 +48,43 @@ def load_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     return tr, summary
 
 
-def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
-             source: Path | None = None) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+# samples per line after decimation: two per pixel column of the 1100-pixel-wide figures
+ENVELOPE_POINTS = 2400
 
-    if source is not None and source.suffix == ".mcap":
+
+def envelope(t: np.ndarray, y: np.ndarray, points: int = ENVELOPE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` cut to about ``points`` samples that keep, in each of ``points / 2`` equal
+    runs of samples, the lowest and the highest in time order: every extreme and every
+    spike stays in the figure, at a fraction of the drawing time (a 45 s run has 72 000
+    samples a line, some thirty times more than the figure has pixel columns)."""
+    n = len(y)
+    k = -(-n // max(points // 2, 1))  # samples per run
+    if k <= 2:
+        return t, y
+    m = n // k * k
+    runs = y[:m].reshape(-1, k)
+    lo = runs.argmin(axis=1)
+    hi = runs.argmax(axis=1)
+    base = np.arange(0, m, k)
+    idx = np.sort(np.concatenate((base + np.minimum(lo, hi), base + np.maximum(lo, hi))))
+    if m < n:
+        idx = np.concatenate((idx, [m + int(np.argmin(y[m:])), m + int(np.argmax(y[m:]))]))
+        idx.sort()
+    idx = np.concatenate(([0], idx, [n - 1]))  # the first and last samples: the lines span the run
+    return t[idx], y[idx]
+
+
+def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
+             source: Path | None = None, trace: dict[str, np.ndarray] | None = None,
+             summary: dict | None = None, parallel: bool = False) -> list[Path]:
+    """Draw joint1.png..joint3.png into ``out``, from ``trace`` and ``summary`` when given
+    (the caller's run in memory), else from ``source`` (an MCAP) or ``out/trace.csv``.
+    ``parallel``: joints 2 and 3 in forked processes of their own (the trace writer, which
+    has matplotlib loaded and warm by then), joint 1 here; an error in any is raised here."""
+    if trace is not None:
+        tr = trace
+        summary = summary or {}
+    elif source is not None and source.suffix == ".mcap":
         tr, summary = load_mcap(source)
     else:
         tr = load_trace(out / "trace.csv")
@@ -68,40 +99,81 @@ def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None
         title = f"{summary.get('scenario', out.name)}" + (f", delay {delay:g} ms each way" if delay is not None else "")
     t = tr["t"]
     contact = intervals(tr["contact"] > 0.5, t) if "contact" in tr else []
-    written = []
-    for j in (1, 2, 3):
-        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, constrained_layout=True)
-        ax = axes[0]
-        ax.plot(t, np.degrees(tr[f"q_m{j}"]), label=r"$\theta_m$ (master)", color="tab:blue", lw=1.2)
-        ax.plot(t, np.degrees(tr[f"q_s{j}"]), label=r"$\theta_s$ (slave)", color="tab:orange", lw=1.2, ls="--")
-        ax.set_ylabel("position [deg]")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.set_title(f"Joint {j} — {title}")
-        ax = axes[1]
-        eps = thresholds_deg[j - 1]
-        ax.plot(t, np.degrees(tr[f"e_m{j}"]), color="tab:red", lw=1.0, label=r"$e_m$ (master side)")
-        ax.axhspan(-eps, eps, color="tab:green", alpha=0.12, label=rf"$\pm\varepsilon$ = {eps:g} deg")
-        ax.axhline(eps, color="tab:green", lw=0.8)
-        ax.axhline(-eps, color="tab:green", lw=0.8)
-        ax.set_ylabel("error [deg]")
-        ax.legend(loc="upper right", fontsize=8)
-        ax = axes[2]
-        ax.plot(t, tr[f"tau_s{j}"] * 1000.0, color="tab:purple", lw=1.0, label=r"$\tau_s$ (slave)")
-        ax.plot(t, tr[f"tau_h{j}"] * 1000.0, color="black", lw=1.0, label=r"$\tau_h$ (master feedback)")
-        ax.set_ylabel("torque [mN·m]")
-        ax.set_xlabel("time [s]")
-        ax.legend(loc="upper right", fontsize=8)
-        for a in axes:
-            for (c0, c1) in contact:
-                a.axvspan(c0, c1, color="0.5", alpha=0.15, lw=0)
-            a.grid(True, alpha=0.3)
-        axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
-                     va="top", color="0.35")
-        path = out / f"joint{j}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
-    return written
+    jobs = {}
+    if parallel:
+        for j in (2, 3):
+            pid = os.fork()
+            if pid == 0:  # the child: one figure, then out without running the parent's exit code
+                code = 0
+                try:
+                    _draw_joint(out / f"joint{j}.png", j, tr, t, contact, thresholds_deg[j - 1], title)
+                except BaseException as exc:  # its reason, for the parent's error
+                    print(f"joint{j}.png: {type(exc).__name__}: {exc}", file=sys.stderr)
+                    code = 1
+                finally:
+                    sys.stderr.flush()
+                    os._exit(code)
+            jobs[j] = pid
+    written = [_draw_joint(out / f"joint{j}.png", j, tr, t, contact, thresholds_deg[j - 1], title)
+               for j in (1, 2, 3) if j not in jobs]
+    for j, pid in jobs.items():
+        _, status = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise RuntimeError(f"drawing joint{j}.png failed (its reason is the line before)")
+        written.append(out / f"joint{j}.png")
+    return sorted(written)
+
+
+def warm_up() -> None:
+    """Draw one small figure of the same layout into memory: fonts, mathtext and the tick
+    machinery are then loaded, in a process that forks its figures afterwards (trace_writer)."""
+    import io
+    t = np.linspace(0.0, 1.0, 16)
+    tr = {f"{k}{j}": t for k in ("q_m", "q_s", "e_m", "tau_s", "tau_h") for j in (1, 2, 3)}
+    _draw_joint(io.BytesIO(), 1, tr, t, [(0.2, 0.4)], 3.0, "warm-up")
+
+
+def _draw_joint(path, j: int, tr: dict[str, np.ndarray], t: np.ndarray, contact: list, eps: float,
+                title: str):
+    """One figure, to ``path`` (a file name or a binary file object); returns ``path``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # a fixed layout: the constrained one measured every label of every figure, which took
+    # longer than drawing the lines
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True,
+                             gridspec_kw={"left": 0.085, "right": 0.985, "top": 0.955, "bottom": 0.07,
+                                          "hspace": 0.12})
+    ax = axes[0]
+    ax.plot(*envelope(t, np.degrees(tr[f"q_m{j}"])), label=r"$\theta_m$ (master)", color="tab:blue", lw=1.2)
+    ax.plot(*envelope(t, np.degrees(tr[f"q_s{j}"])), label=r"$\theta_s$ (slave)", color="tab:orange", lw=1.2,
+            ls="--")
+    ax.set_ylabel("position [deg]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"Joint {j} — {title}")
+    ax = axes[1]
+    ax.plot(*envelope(t, np.degrees(tr[f"e_m{j}"])), color="tab:red", lw=1.0, label=r"$e_m$ (master side)")
+    ax.axhspan(-eps, eps, color="tab:green", alpha=0.12, label=rf"$\pm\varepsilon$ = {eps:g} deg")
+    ax.axhline(eps, color="tab:green", lw=0.8)
+    ax.axhline(-eps, color="tab:green", lw=0.8)
+    ax.set_ylabel("error [deg]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax = axes[2]
+    ax.plot(*envelope(t, tr[f"tau_s{j}"] * 1000.0), color="tab:purple", lw=1.0, label=r"$\tau_s$ (slave)")
+    ax.plot(*envelope(t, tr[f"tau_h{j}"] * 1000.0), color="black", lw=1.0, label=r"$\tau_h$ (master feedback)")
+    ax.set_ylabel("torque [mN·m]")
+    ax.set_xlabel("time [s]")
+    ax.legend(loc="upper right", fontsize=8)
+    for a in axes:
+        for (c0, c1) in contact:
+            a.axvspan(c0, c1, color="0.5", alpha=0.15, lw=0)
+        a.grid(True, alpha=0.3)
+    axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
+                 va="top", color="0.35")
+    fig.savefig(path, dpi=110, format="png")
+    plt.close(fig)
+    return path
 
 
 def main(argv: list[str] | None = None) -> int:

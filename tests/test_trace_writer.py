@@ -1,0 +1,121 @@
+"""teleop-experiment's trace writer (common.experiments.trace_writer): the process that formats
+trace.csv while the virtual loop runs and draws the figures after it."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.experiments.plot import envelope
+from common.experiments.trace import write_trace
+from common.experiments.virtual import run_virtual
+from common.settings import load_scenario, load_side_config
+
+ROOT = Path(__file__).resolve().parent.parent
+SHORT = "tests/scenarios/contact_short.yaml"
+pytestmark = pytest.mark.integration
+
+
+def _cli(out: Path, *extra: str, scenario: str = SHORT, wait: bool = True):
+    cmd = [sys.executable, "-m", "common.experiments.cli", "--scenario", scenario, "--mode", "virtual",
+           "--out", str(out), "--quiet", *extra]
+    if not wait:
+        return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+def test_the_streamed_trace_is_byte_for_byte_the_one_write_trace_makes(tmp_path):
+    r = _cli(tmp_path / "cli", "--delay-ms", "100", "--no-figures")
+    assert r.returncode == 0, r.stderr
+    m = load_side_config("config/master.yaml", "master")
+    s = load_side_config("config/slave.yaml", "slave")
+    res = run_virtual(load_scenario(SHORT), m, s, delay_ms=100.0)
+    write_trace(tmp_path / "direct.csv", res.trace)
+    assert (tmp_path / "cli" / "trace.csv").read_bytes() == (tmp_path / "direct.csv").read_bytes()
+    assert not (tmp_path / "cli" / "trace.csv.partial").exists()
+    assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == ["summary.json", "trace.csv"]
+
+
+def test_figures_are_drawn_by_the_writer(tmp_path):
+    r = _cli(tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    for j in (1, 2, 3):
+        png = (tmp_path / "run" / f"joint{j}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
+
+
+def test_a_run_killed_midway_leaves_its_rows_in_a_partial_file_and_no_trace_csv(tmp_path):
+    out = tmp_path / "run"
+    p = _cli(out, "--no-figures", scenario="config/scenarios/paper.yaml", wait=False)
+    partial = out / "trace.csv.partial"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 60 and (not partial.exists() or partial.stat().st_size < 200_000):
+        time.sleep(0.02)
+    assert partial.exists(), "the writer never started"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=30)
+    deadline = time.monotonic() + 30  # the writer sees the pipe close and stops
+    while time.monotonic() < deadline and _writer_alive(out):
+        time.sleep(0.05)
+    assert not _writer_alive(out)
+    assert not (out / "trace.csv").exists()
+    lines = partial.read_text().splitlines()
+    assert lines[0].startswith("t,q_m1,") and len(lines) > 1000
+    width = len(lines[0].split(","))
+    assert all(len(ln.split(",")) == width for ln in lines[1:])  # whole rows only
+    t = np.array([float(ln.split(",")[0]) for ln in lines[1:]])
+    assert np.allclose(np.diff(t), 1 / 1600, atol=1e-6)
+
+
+def _writer_alive(out: Path) -> bool:
+    r = subprocess.run(["pgrep", "-f", f"common.experiments.trace_writer {out}"], capture_output=True)
+    return r.returncode == 0
+
+
+def test_a_figure_that_cannot_be_written_is_one_clear_error_and_exit_1(tmp_path):
+    out = tmp_path / "run"
+    (out / "joint2.png").mkdir(parents=True)  # a directory where the figure goes
+    r = _cli(out)
+    assert r.returncode == 1
+    lines = [ln for ln in r.stderr.splitlines() if "teleop-experiment:" in ln]
+    assert len(lines) == 1 and "joint2.png" in lines[0] and "IsADirectoryError" in lines[0], r.stderr
+    assert (out / "trace.csv").exists() and (out / "summary.json").exists()  # the rest is there
+    assert (out / "joint1.png").exists() and (out / "joint3.png").exists()
+
+
+def test_the_envelope_keeps_every_extreme_and_the_ends():
+    rng = np.random.default_rng(7)
+    for n in (10, 2401, 72000, 72001, 100003):
+        t = np.arange(n) / 1600.0
+        y = np.cumsum(rng.normal(size=n))
+        y[rng.integers(n)] += 50.0  # a one-sample spike
+        tt, yy = envelope(t, y)
+        assert len(tt) <= 2400 + 4 or n <= 2400 * 2
+        assert yy.max() == y.max() and yy.min() == y.min()
+        assert tt[0] == t[0] and tt[-1] == t[-1] and np.all(np.diff(tt) >= 0)
+        # every kept sample is a real one, at its own time
+        idx = np.searchsorted(t, tt)
+        assert np.array_equal(y[idx], yy)
+
+
+def test_a_full_disk_is_one_clear_error_and_exit_1(tmp_path):
+    # a 512 kB tmpfs in a mount namespace of the test's own: trace.csv does not fit
+    small = tmp_path / "small"
+    small.mkdir()
+    script = (f"mount -t tmpfs -o size=512k tmpfs {small} || exit 99; "
+              f"{sys.executable} -m common.experiments.cli --scenario {SHORT} --mode virtual --out {small}/run "
+              f"--quiet; echo rc=$?; ls {small}/run")
+    r = subprocess.run(["unshare", "-m", "sh", "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    if r.returncode == 99 or "unshare failed" in r.stderr or "Operation not permitted" in r.stderr:
+        pytest.skip(f"cannot mount a small tmpfs in a mount namespace here (needs root): {r.stderr.strip()[:200]}")
+    assert "rc=1" in r.stdout, r.stdout + r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("teleop-experiment:")]
+    assert len(lines) == 1 and "No space left on device" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+    listing = r.stdout.split()
+    assert "trace.csv" not in listing and "trace.csv.partial" in listing  # never a trace.csv that looks whole
