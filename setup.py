@@ -25,12 +25,12 @@ HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "common" / "model" / "_compiled.json"
 
 
-def group() -> tuple[str, ...]:
-    """common.model.compiled.MODULES, read without importing the package."""
+def mod_attr(name: str):
+    """An attribute of common/model/compiled.py (the group), read without importing the package."""
     spec = importlib.util.spec_from_file_location("_teleop_compiled", HERE / "common" / "model" / "compiled.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.MODULES
+    return getattr(mod, name)
 
 
 def mypyc_extensions() -> list[Extension]:
@@ -39,15 +39,16 @@ def mypyc_extensions() -> list[Extension]:
     except ImportError:
         MANIFEST.unlink(missing_ok=True)  # nothing compiled now: no record that says otherwise
         return []
-    modules = group()
+    modules = mod_attr("MODULES")
     paths = [os.path.join(*m.split(".")) + ".py" for m in modules]
     exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent"] + paths, opt_level="3",
-                    group_name="common._native")
+                    group_name=mod_attr("GROUP_LIBRARY"))
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,
         # as in the kernels (bit-for-bit the arithmetic of the interpreted source)
         ext.extra_compile_args = list(ext.extra_compile_args or []) + ["-ffp-contract=off",
                                                                        "-Wno-error=tautological-compare"]
+        ext.optional = True  # without a C compiler the package installs and runs the source
     MANIFEST.write_text(json.dumps({"compiler": "mypyc", "modules": {
         m: hashlib.sha256((HERE / p).read_bytes()).hexdigest() for m, p in zip(modules, paths)}}, indent=1) + "\n")
     return exts

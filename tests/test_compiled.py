@@ -65,7 +65,7 @@ def test_the_compiled_loop_gives_the_traces_of_its_source_bit_for_bit():
         assert a["summary"] == b["summary"], case
 
 
-PROBE = ("import warnings, sys; warnings.simplefilter('always'); "
+PROBE = ("import warnings, sys; warnings.simplefilter('always'); "  # any warning at import would show
          "import common.core.delay as d, common.core.side as s; from common.model import compiled; "
          "print(d.__file__); print(s.__file__); print(compiled.status())")
 
@@ -90,8 +90,7 @@ def test_an_untouched_build_runs_compiled(tmp_path):
     assert r.returncode == 0, r.stderr
     delay_file, side_file, status = r.stdout.split("\n")[:3]
     assert delay_file.startswith(str(pkg)) and delay_file.endswith(".so"), delay_file
-    assert side_file.endswith(".so") and status == "compiled (mypyc)"
-    assert "stale" not in r.stderr
+    assert side_file.endswith(".so") and status == "compiled (mypyc)" and r.stderr == ""
 
 
 @needs_build
@@ -105,7 +104,20 @@ def test_a_source_edited_after_the_build_runs_from_its_source_with_one_warning(t
     # all or none: the edited module and the untouched one beside it both from their source
     assert delay_file == str(src) and side_file.endswith("side.py"), (delay_file, side_file)
     assert status == "source (changed since the build: common/core/delay.py)"
-    assert r.stderr.count("RuntimeWarning") == 1 and "stale" in r.stderr and "common/core/delay.py" in r.stderr
+    assert r.stderr == ""  # said by the commands' logs, not at import (a command's output stays its own)
+    # teleop-experiment says it once, as a WARNING naming the file
+    env = {k: v for k, v in os.environ.items() if k != "TELEOP_PURE_PYTHON"}
+    env["PYTHONPATH"] = str(pkg)
+    r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario",
+                        str(ROOT / "tests/scenarios/contact_short.yaml"), "--mode", "virtual", "--out",
+                        str(tmp_path / "run"), "--quiet", "--no-figures", "--master-config",
+                        str(ROOT / "config/master.yaml"), "--slave-config", str(ROOT / "config/slave.yaml")],
+                       cwd=pkg, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    warned = [ln for ln in r.stderr.splitlines() if "WARNING" in ln and "stale" in ln]
+    assert len(warned) == 1 and "common/core/delay.py" in warned[0], r.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["loop_modules"] == status
 
 
 @needs_build
@@ -116,7 +128,20 @@ def test_compiled_files_without_their_record_are_not_trusted(tmp_path):
     assert r.returncode == 0, r.stderr
     delay_file, _, status = r.stdout.split("\n")[:3]
     assert delay_file.endswith("delay.py") and status == "source (compiled files with no record of their sources)"
-    assert "stale" in r.stderr
+
+
+@needs_build
+def test_a_build_missing_an_extension_of_the_group_runs_the_source(tmp_path):
+    # the shim of each module imports the group's one shared library: without it, no import
+    # of the group would work; the source runs instead
+    pkg = _copy_package(tmp_path)
+    for lib in (pkg / "common").glob("_native__mypyc*"):
+        lib.unlink()
+    r = _probe(pkg)
+    assert r.returncode == 0, r.stderr
+    delay_file, _, status = r.stdout.split("\n")[:3]
+    assert delay_file.endswith("delay.py")
+    assert status == "source (the build is incomplete (an extension of the group did not compile))"
 
 
 @needs_build
@@ -126,7 +151,7 @@ def test_pure_python_runs_every_loop_module_from_its_source(tmp_path):
     assert r.returncode == 0, r.stderr
     delay_file, side_file, status = r.stdout.split("\n")[:3]
     assert delay_file.endswith("delay.py") and side_file.endswith("side.py")
-    assert status == "source (TELEOP_PURE_PYTHON is set)" and "RuntimeWarning" not in r.stderr
+    assert status == "source (TELEOP_PURE_PYTHON is set)" and r.stderr == ""
 
 
 def test_the_group_is_what_setup_compiles_and_every_module_exists():

@@ -15,6 +15,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from ..model import compiled
 from ..settings.network import read_net
 from ..settings.reader import EXIT_CONFIG, ConfigError
 from ..settings.scenario import MAX_DELAY_MS, load_scenario
@@ -69,8 +70,10 @@ def main(argv: list[str] | None = None) -> int:
         from .virtual import run_virtual
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        log.info("virtual run of %s, delay %.0f ms each way", scenario.name,
-                 scenario.delay_ms if args.delay_ms is None else args.delay_ms)
+        log.info("virtual run of %s, delay %.0f ms each way, loop modules %s", scenario.name,
+                 scenario.delay_ms if args.delay_ms is None else args.delay_ms, compiled.status())
+        if compiled.stale_warning():
+            log.warning("%s", compiled.stale_warning())
         if args.record is not None and not args.record.endswith((".csv", ".mcap")):
             raise ConfigError("command line", "--record", f"must end in .csv or .mcap, got {args.record!r}")
         # trace.csv and the figures are made by a process of their own while the loop runs

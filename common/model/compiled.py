@@ -12,9 +12,10 @@ Python imports an extension module in preference to the source beside it, so a c
 module that no longer matches its source would silently run old code.  ``install()``, run
 by ``common.model`` (which ``common.core`` and ``common.hal`` import first) before any
 module of the group is imported, hashes the sources (well under a millisecond) and, if any
-changed since the build, imports every module of the group from its source, with one
-warning naming the changed files: the compiled modules call each other natively, so it is
-all or none.  ``TELEOP_PURE_PYTHON=1`` does the same on purpose (tests compare the two).
+changed since the build, imports every module of the group from its source: the compiled
+modules call each other natively, so it is all or none.  ``stale_warning()`` is the line
+the daemons and ``teleop-experiment`` then log.  ``TELEOP_PURE_PYTHON=1`` runs the source on
+purpose (tests compare the two).
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ import importlib.util
 import json
 import os
 import sys
-import warnings
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -37,6 +37,8 @@ MODULES = ("common.model.dynamics", "common.hal.device", "common.core.control", 
            "common.core.schemes", "common.core.side", "common.core.wire", "common.hal.sim.environment",
            "common.hal.sim.motion", "common.hal.sim.operator", "common.hal.sim.plant")
 """The group mypyc compiles (setup.py reads it from here)."""
+GROUP_LIBRARY = "common._native"
+"""The group's shared library (``common/_native__mypyc.*.so``): setup.py's group name."""
 
 STATE: dict = {"mode": "source", "reason": "not built with mypyc"}
 """``mode``: ``compiled`` or ``source``; ``reason``: why source, for summaries and logs."""
@@ -67,7 +69,11 @@ def _built() -> dict[str, str] | None:
 
 
 def _extension_beside(module: str) -> bool:
-    stem = source_path(module).with_suffix("")
+    if module == GROUP_LIBRARY:
+        stem = ROOT.joinpath(*module.split("."))
+        stem = stem.with_name(stem.name + "__mypyc")
+    else:
+        stem = source_path(module).with_suffix("")
     return any(stem.with_name(stem.name + suffix).exists() for suffix in importlib.machinery.EXTENSION_SUFFIXES)
 
 
@@ -83,16 +89,26 @@ def install() -> None:
     else:
         if built is None:
             reason = "compiled files with no record of their sources"
+        elif not all(_extension_beside(m) for m in MODULES + (GROUP_LIBRARY,)):
+            reason = "the build is incomplete (an extension of the group did not compile)"
         else:
             changed = [m for m in MODULES if built.get(m) != digest(m)]
             if not changed:
                 STATE.update(mode="compiled", reason="")
                 return
             reason = "changed since the build: " + ", ".join(str(source_path(m).relative_to(ROOT)) for m in changed)
-        warnings.warn(f"the compiled modules are stale ({reason}); running them from their source, slower. "
-                      "`make` (or pip install -e .) compiles them again", RuntimeWarning, stacklevel=2)
+        STATE["stale"] = True
     STATE.update(mode="source", reason=reason)
     sys.meta_path.insert(0, _SourceFirst())
+
+
+def stale_warning() -> str | None:
+    """The line the commands log (a WARNING) when the build is stale, else None.  Not printed
+    at import: a command's output stays its own, and its log says it once."""
+    if not STATE.get("stale"):
+        return None
+    return (f"the compiled loop modules are stale ({STATE['reason']}): running them from their source, "
+            "slower; `make` (or pip install -e .) compiles them again")
 
 
 def status() -> str:
