@@ -62,6 +62,8 @@ compose:
 
 bench: $(STAMP)
 	$(PY) bench/virtual_speed.py
+	$(PY) bench/experiment_speed.py --runs 5
+	$(PY) bench/sweep_throughput.py
 	$(PY) bench/estimator_noise.py
 	$(PY) bench/timer_floor.py --mode timerfd
 	$(PY) bench/timer_floor.py --mode sleep

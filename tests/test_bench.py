@@ -29,6 +29,7 @@ RUNS = [
     ("timer_floor.py", ["--mode", "timerfd", "--seconds", "1"], ["missed_pct", "abs_period_error_us"]),
     ("estimator_noise.py", [], ["finite_difference"]),
     ("interruptions.py", ["--seconds", "0.2"], ["cpus"]),
+    ("sweep_throughput.py", ["1"], ["local", "dask"]),
     ("experiment_speed.py", ["--runs", "1", "--scenario", "tests/scenarios/contact_short.yaml"],
      ["figures_build", "no_figures_build", "figures_source", "no_figures_source"]),
     # this very checkout as the baseline: the pairing runs, whatever code it points at
