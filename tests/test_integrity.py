@@ -165,9 +165,13 @@ def test_a_disk_that_fills_during_the_run_shows_as_lost_rows(tmp_path):
         assert r.returncode == 0, r.stderr
         s = summary(tmp_path, "slave")
         tr = s["trace"]
-        # the rows that reached the disk whole (the write that hit the full disk may have cut one)
-        text = (mnt / "slave.csv").read_text() if (mnt / "slave.csv").exists() else ""
-        written = max(0, text.count("\n") - 1)
+        # whole rows only: the write that hit the full disk was cut back to the last whole row
+        text = (mnt / "slave.csv").read_text()
+        lines = text.splitlines()
+        assert text.endswith("\n") and len(lines) > 100
+        width = len(lines[0].split(","))
+        assert all(len(ln.split(",")) == width for ln in lines[1:])
+        written = len(lines) - 1
         assert tr["lost_on_disk"] > 0 and tr["write_error"]
         assert written + tr["lost_on_disk"] + tr["dropped_in_loop"] >= tr["rows"] - 1300  # a batch or two
         assert "cannot write the trace" in r.stderr

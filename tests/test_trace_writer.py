@@ -119,3 +119,23 @@ def test_a_full_disk_is_one_clear_error_and_exit_1(tmp_path):
     assert "Traceback" not in r.stderr
     listing = r.stdout.split()
     assert "trace.csv" not in listing and "trace.csv.partial" in listing  # never a trace.csv that looks whole
+
+
+def test_a_trace_whose_last_line_was_cut_is_read_without_it_and_said(tmp_path, caplog):
+    from common.experiments.trace import TRACE_COLUMNS, read_csv
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(50, len(TRACE_COLUMNS)))
+    a[:, 0] = np.arange(50) / 1600.0
+    path = tmp_path / "t.csv"
+    write_trace(path, a)
+    whole = path.read_text()
+    path.write_text(whole + whole.splitlines()[5][:17])  # half a row, no newline: a write cut short
+    with caplog.at_level("WARNING"):
+        got = read_csv(path)
+    assert len(got["t"]) == 50 and np.allclose(got["t"], a[:, 0])
+    assert any("incomplete" in r.message for r in caplog.records)
+    lines = whole.splitlines()
+    lines[10] = lines[10][:12]  # a short line in the middle is not a cut write: an error
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError):
+        read_csv(path)

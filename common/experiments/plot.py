@@ -16,13 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from .metrics import intervals
+from .trace import read_csv
 
 
-def load_trace(path: Path) -> dict[str, np.ndarray]:
-    with open(path) as f:
-        header = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {name: data[:, i] for i, name in enumerate(header)}
+load_trace = read_csv  # one reader of trace files (a last line cut short is left out, with a warning)
 
 
 def load_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:

@@ -10,6 +10,7 @@ moment the master's simulated operator started its script.
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e_m2", "e_m3",
                  "e_s1", "e_s2", "e_s3", "tau_s1", "tau_s2", "tau_s3", "tau_h1", "tau_h2", "tau_h3",
                  "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3")
+log = logging.getLogger("teleop.trace")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
 FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
 
@@ -32,9 +34,17 @@ def write_summary(path: Path, summary: dict) -> None:
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """A trace CSV by column.  A last line cut short (a writer killed mid-write, a machine that
+    lost power) is left out with a warning; anything else malformed is an error."""
     with open(path) as f:
-        header = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        lines = f.read().splitlines()
+    if not lines:
+        raise ValueError(f"{path}: empty (no header)")
+    header = lines[0].strip().split(",")
+    if len(lines) > 1 and len(lines[-1].split(",")) != len(header):
+        log.warning("%s: its last line is incomplete (a write cut short); read without it", path)
+        lines.pop()
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros((0, len(header)))
     return {name: data[:, i] for i, name in enumerate(header)}
 
 

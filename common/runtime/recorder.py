@@ -48,17 +48,32 @@ def format_rows(fmt: str, row_struct: struct.Struct, data: bytes | bytearray | m
 
 
 class CsvSink:
-    """Rows as CSV text (the default trace)."""
+    """Rows as CSV text (the default trace), whole rows only.
+
+    Written straight to the file descriptor, each batch with ``os.write`` (into the kernel: a
+    crash of this process loses nothing written).  A write the disk cannot take (ENOSPC) may
+    have put part of the batch there; the file is cut back to its last whole row before the
+    error goes up, so a reader never meets half a row."""
 
     def __init__(self, f, fmt: str, row: struct.Struct) -> None:
         self.f, self.fmt, self.row = f, fmt, row
+        self.f.flush()
+        self.fd = f.fileno()
+        self.whole = os.lseek(self.fd, 0, os.SEEK_END)  # bytes of whole rows (and the header)
 
     def write(self, data: bytes) -> None:
-        self.f.write(format_rows(self.fmt, self.row, data))
-        self.f.flush()  # into the kernel: a crash of this process loses nothing written
+        text = memoryview(format_rows(self.fmt, self.row, data).encode())
+        try:
+            while text:
+                text = text[os.write(self.fd, text):]
+        except OSError:
+            os.ftruncate(self.fd, self.whole)
+            os.lseek(self.fd, self.whole, os.SEEK_SET)
+            raise
+        self.whole = os.lseek(self.fd, 0, os.SEEK_CUR)
 
     def close(self) -> None:
-        self.f.flush()
+        pass
 
 
 class McapRowSink:
