@@ -5,7 +5,7 @@ name, and the backends: ``sim`` (a simulated Phantom Omni and its environment) a
 
 from ..model import compiled as _compiled
 
-_compiled.install()  # before any module of the group (common.hal.sim.*): a stale compiled module never runs
+_compiled.install()  # before the group's modules here (device, sim.*): a stale compiled module never runs
 
 from .device import (BACKENDS, TRANSITIONS, Device, DeviceError, JointReading, Lifecycle, Status,
                      backend_class, make_device)
