@@ -105,7 +105,8 @@ def _frames(stream, into: queue.Queue) -> None:
 
 def serve(out: Path, figures: bool, stream) -> list[Path]:
     frames: queue.Queue = queue.Queue()
-    threading.Thread(target=_frames, args=(stream, frames), daemon=True).start()
+    reader = threading.Thread(target=_frames, args=(stream, frames), daemon=True)
+    reader.start()
     import numpy as np
 
     from .trace import FORMATS, TRACE_COLUMNS
@@ -129,6 +130,7 @@ def serve(out: Path, figures: bool, stream) -> list[Path]:
                     chunks.append(a)
             elif kind == b"S":
                 summary = json.loads(payload)
+                reader.join()  # it ends after this frame; the figures fork, and a fork wants one thread
                 break
             else:
                 raise ValueError(f"unknown frame {kind!r}")
