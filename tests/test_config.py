@@ -94,6 +94,27 @@ def test_missing_and_non_yaml_files(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.parametrize("command", [
+    ["common.experiments.cli", "--scenario", "tests/scenarios/contact_short.yaml", "--quiet"],
+    ["common.experiments.cli", "--scenario", "tests/scenarios/contact_short.yaml", "--mode", "realtime", "--quiet"],
+    ["common.experiments.sweep", "--grid", "config/sweeps/wall_stability.yaml", "--quiet"],
+    ["common.experiments.study", "--scenario", "tests/scenarios/contact_short.yaml"],
+    ["common.experiments.study", "--schemes", "paper", "--scenarios", "tests/scenarios/contact_short.yaml",
+     "--delays", "0"],
+], ids=["experiment", "experiment-realtime", "sweep", "study", "study-schemes"])
+def test_an_output_directory_that_cannot_be_made_is_one_line_and_exit_2(tmp_path, command):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for out in (blocker, blocker / "below"):  # a file in its place, and a file in the way of its parents
+        r = subprocess.run([sys.executable, "-m", *command, "--out", str(out)], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 2, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip() and "INFO" not in ln]
+        assert len(lines) == 1 and "--out" in lines[0] and str(out) in lines[0], r.stderr
+        assert "Traceback" not in r.stderr
+
+
+@pytest.mark.integration
 def test_cli_exits_2_with_one_line_naming_file_and_field(tmp_path):
     p = write(tmp_path, "master.yaml", "control: {kp: [400, -1, 400]}\n")
     r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", "config/scenarios/free.yaml",

@@ -139,3 +139,15 @@ def test_a_trace_whose_last_line_was_cut_is_read_without_it_and_said(tmp_path, c
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ValueError):
         read_csv(path)
+
+
+@pytest.mark.parametrize("text,says", [("", "empty (no header)"), ("t,q_m1\n1,2\n3,x\n", "could not convert"),
+                                       ("t,q_m1\n1,2\n3,4\n", "no column q_s1")],
+                         ids=["empty", "not-a-number", "not-a-trace"])
+def test_teleop_plot_on_a_bad_trace_is_one_line_and_exit_2(tmp_path, text, says):
+    (tmp_path / "trace.csv").write_text(text)
+    r = subprocess.run([sys.executable, "-m", "common.experiments.plot", str(tmp_path)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and says in lines[0] and "trace.csv" in lines[0], r.stderr

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..model import compiled
 from ..settings.network import read_net
-from ..settings.reader import EXIT_CONFIG, ConfigError
+from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
 from ..settings.scenario import MAX_DELAY_MS, load_scenario
 from ..core.schemes import SCHEMES
 from ..settings.side import load_side_config
@@ -68,8 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(mcfg.path if mcfg.backend != "simulated" else scfg.path, "device.backend",
                               "virtual mode needs the simulated backend")
         from .virtual import run_virtual
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+        out = output_dir(args.out)
         log.info("virtual run of %s, delay %.0f ms each way, loop modules %s", scenario.name,
                  scenario.delay_ms if args.delay_ms is None else args.delay_ms, compiled.status())
         if compiled.stale_warning():

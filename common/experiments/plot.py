@@ -192,7 +192,16 @@ def main(argv: list[str] | None = None) -> int:
     if not (out / "trace.csv").exists():
         print(f"teleop-plot: {out / 'trace.csv'}: file not found", file=sys.stderr)
         return 2
-    for path in plot_dir(out):
+    try:
+        paths = plot_dir(out)
+    except ValueError as exc:  # a trace that is not one (its file and row named)
+        print(f"teleop-plot: {exc}", file=sys.stderr)
+        return 2
+    except KeyError as exc:
+        print(f"teleop-plot: {out / 'trace.csv'}: no column {exc.args[0]} (not a trace of teleop-experiment)",
+              file=sys.stderr)
+        return 2
+    for path in paths:
         print(path)
     return 0
 

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..settings.reader import EXIT_CONFIG
+from ..settings.reader import EXIT_CONFIG, output_dir
 from .metrics import scheme_metrics, summarize
 from .trace import merge_traces, write_summary, write_trace
 
@@ -25,8 +25,7 @@ STARTUP_MARGIN_S = 3.0
 
 
 def run_realtime(args, scenario, mcfg, scfg) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     delay = scenario.delay_ms if args.delay_ms is None else args.delay_ms
     try:
         mport, sport = (int(x) for x in args.ports.split(","))

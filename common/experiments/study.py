@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
-from ..settings.reader import EXIT_CONFIG
+from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
 
 
 def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) -> int:
@@ -188,7 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, AssertionError):
         print(f"teleop-study: --delays must be two numbers like 0,500; got {args.delays!r}", file=sys.stderr)
         return EXIT_CONFIG
-    out = Path(args.out)
+    try:
+        out = output_dir(args.out)
+    except ConfigError as exc:
+        print(f"teleop-study: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     dirs = {}
     for i, d in enumerate(delays):
         sub = out / f"delay_{int(d)}ms"
@@ -257,7 +261,11 @@ def _compare(args) -> int:
         if not Path(sc).is_file():
             print(f"teleop-study: --scenarios: {sc} is not a file", file=sys.stderr)
             return EXIT_CONFIG
-    out = Path(args.out)
+    try:
+        out = output_dir(args.out)
+    except ConfigError as exc:
+        print(f"teleop-study: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     run_compare(scenarios, schemes, delays, args.jitter_ms, args.loss, out, args.master_config, args.slave_config,
                 args.workers)
     print(f"wrote {out / 'compare.md'}", file=sys.stderr)

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import yaml
 
-from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml
+from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
 from .sweep_report import METRICS, heatmaps, write_report, write_results
 
 RUN_KEYS = ("jitter_ms", "loss", "seed")          # arguments of run_virtual, not YAML
@@ -279,11 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
     try:
         grid = read_grid(args.grid)
+        out = output_dir(args.out)
     except ConfigError as exc:
         print(f"teleop-sweep: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     pts = points(grid)
     keys = list(grid["grid"])
     workers = args.workers or min(len(pts), os.cpu_count() or 1)

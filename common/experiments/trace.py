@@ -44,7 +44,10 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     if len(lines) > 1 and len(lines[-1].split(",")) != len(header):
         log.warning("%s: its last line is incomplete (a write cut short); read without it", path)
         lines.pop()
-    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros((0, len(header)))
+    try:
+        data = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros((0, len(header)))
+    except ValueError as exc:  # numpy's message counts rows from the first data line
+        raise ValueError(f"{path}: {exc}") from None
     return {name: data[:, i] for i, name in enumerate(header)}
 
 

@@ -26,6 +26,17 @@ class ConfigError(Exception):
         super().__init__(f"{self.path}: {field}: {message}" if field else f"{self.path}: {message}")
 
 
+def output_dir(path: str | Path, flag: str = "--out") -> Path:
+    """A command's output directory, created with its parents; ConfigError naming ``flag``
+    when it cannot be (a file in its place, no permission, a read-only file system)."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("command line", flag, f"cannot create the directory {out}: {exc.strerror or exc}") from None
+    return out
+
+
 class _Loader(yaml.SafeLoader):
     """YAML 1.1 reads ``1e-3`` as a string (it wants ``1.0e-3``); the 1.2 float form is
     what people type, so it is read as a number here."""
