@@ -25,12 +25,12 @@ HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "common" / "model" / "_compiled.json"
 
 
-def mod_attr(name: str):
-    """An attribute of common/model/compiled.py (the group), read without importing the package."""
+def group_module():
+    """common/model/compiled.py (the group and its library's name), read without importing the package."""
     spec = importlib.util.spec_from_file_location("_teleop_compiled", HERE / "common" / "model" / "compiled.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return getattr(mod, name)
+    return mod
 
 
 def mypyc_extensions() -> list[Extension]:
@@ -39,10 +39,11 @@ def mypyc_extensions() -> list[Extension]:
     except ImportError:
         MANIFEST.unlink(missing_ok=True)  # nothing compiled now: no record that says otherwise
         return []
-    modules = mod_attr("MODULES")
+    group = group_module()
+    modules = group.MODULES
     paths = [os.path.join(*m.split(".")) + ".py" for m in modules]
     exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent"] + paths, opt_level="3",
-                    group_name=mod_attr("GROUP_LIBRARY"))
+                    group_name=group.GROUP_LIBRARY)
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,
         # as in the kernels (bit-for-bit the arithmetic of the interpreted source)

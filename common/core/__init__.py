@@ -4,6 +4,6 @@ hello and peer-restart policy (``protocol``), the injected-delay line (``delay``
 side (``side``): one object per role that runs a tick.  Every time-dependent call takes
 ``now``; nothing here opens a socket, reads a clock or starts an event loop."""
 
-from ..model import compiled as _compiled
-
-_compiled.install()  # before any module of this package: a stale compiled module never runs
+# common.model's import runs compiled.install() before any module of this package is
+# imported: a stale compiled module never runs
+from .. import model as _model  # noqa: F401

@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         out = output_dir(args.out)
         log.info("virtual run of %s, delay %.0f ms each way, loop modules %s", scenario.name,
                  scenario.delay_ms if args.delay_ms is None else args.delay_ms, compiled.status())
-        if compiled.stale_warning():
-            log.warning("%s", compiled.stale_warning())
+        if stale := compiled.stale_warning():
+            log.warning("%s", stale)
         if args.record is not None and not args.record.endswith((".csv", ".mcap")):
             raise ConfigError("command line", "--record", f"must end in .csv or .mcap, got {args.record!r}")
         # trace.csv and the figures are made by a process of their own while the loop runs

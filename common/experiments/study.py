@@ -188,10 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, AssertionError):
         print(f"teleop-study: --delays must be two numbers like 0,500; got {args.delays!r}", file=sys.stderr)
         return EXIT_CONFIG
-    try:
-        out = output_dir(args.out)
-    except ConfigError as exc:
-        print(f"teleop-study: {exc}", file=sys.stderr)
+    out = _output_dir(args.out)
+    if out is None:
         return EXIT_CONFIG
     dirs = {}
     for i, d in enumerate(delays):
@@ -234,6 +232,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _output_dir(path: str) -> Path | None:
+    """The study's --out, created; None (its one-line error printed) when it cannot be."""
+    try:
+        return output_dir(path)
+    except ConfigError as exc:
+        print(f"teleop-study: {exc}", file=sys.stderr)
+        return None
+
+
 def _compare(args) -> int:
     from .compare import run_compare
     schemes = [x.strip() for x in args.schemes.split(",") if x.strip()]
@@ -261,10 +268,8 @@ def _compare(args) -> int:
         if not Path(sc).is_file():
             print(f"teleop-study: --scenarios: {sc} is not a file", file=sys.stderr)
             return EXIT_CONFIG
-    try:
-        out = output_dir(args.out)
-    except ConfigError as exc:
-        print(f"teleop-study: {exc}", file=sys.stderr)
+    out = _output_dir(args.out)
+    if out is None:
         return EXIT_CONFIG
     run_compare(scenarios, schemes, delays, args.jitter_ms, args.loss, out, args.master_config, args.slave_config,
                 args.workers)

@@ -68,13 +68,17 @@ def _built() -> dict[str, str] | None:
         return None
 
 
-def _extension_beside(module: str) -> bool:
-    if module == GROUP_LIBRARY:
-        stem = ROOT.joinpath(*module.split("."))
-        stem = stem.with_name(stem.name + "__mypyc")
-    else:
-        stem = source_path(module).with_suffix("")
+def _extension_exists(stem: Path) -> bool:
     return any(stem.with_name(stem.name + suffix).exists() for suffix in importlib.machinery.EXTENSION_SUFFIXES)
+
+
+def _extension_beside(module: str) -> bool:
+    return _extension_exists(source_path(module).with_suffix(""))
+
+
+def _library_built() -> bool:
+    lib = ROOT.joinpath(*GROUP_LIBRARY.split("."))
+    return _extension_exists(lib.with_name(lib.name + "__mypyc"))
 
 
 def install() -> None:
@@ -89,7 +93,7 @@ def install() -> None:
     else:
         if built is None:
             reason = "compiled files with no record of their sources"
-        elif not all(_extension_beside(m) for m in MODULES + (GROUP_LIBRARY,)):
+        elif not (_library_built() and all(_extension_beside(m) for m in MODULES)):
             reason = "the build is incomplete (an extension of the group did not compile)"
         else:
             changed = [m for m in MODULES if built.get(m) != digest(m)]

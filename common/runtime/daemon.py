@@ -264,8 +264,8 @@ class Daemon:
             self._write_status("starting")
         self.log.info("%s up: listening on %s:%d, peer %s:%d, %.0f Hz, delay %.0f ms, timer %s, loop modules %s",
                       self.name, *net.listen, *net.peer, self.cfg.rate_hz, net.delay_ms, net.timer, compiled.status())
-        if compiled.stale_warning():
-            self.log.warning("%s", compiled.stale_warning())
+        if stale := compiled.stale_warning():
+            self.log.warning("%s", stale)
         # Everything built so far (config, model, the simulated operator's script table:
         # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
         # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.
