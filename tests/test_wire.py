@@ -2,6 +2,7 @@
 datagram reaches a core unless it is one a peer could have sent (with a key: none does)."""
 
 import math
+import zlib
 
 import msgpack
 import pytest
@@ -81,6 +82,52 @@ def test_the_compiled_decoder_equals_the_reference_on_any_array_of_numbers(value
         fast = kernels.wire.decode(body, bounds.packed if bounds else None)
         if fast is not None:
             assert fast == wire.decode_reference(body, bounds)
+
+
+# every value an encoder argument can carry: the ints over msgpack's whole range of forms
+# (fixint, 8-64 bit, signed and unsigned), floats of every kind, NaN and -0.0 included
+_ints = st.one_of(st.integers(0, 2**64 - 1), st.integers(-2**63, 2**63 - 1), st.sampled_from(
+    [0, 127, 128, 255, 256, 65535, 65536, 2**32 - 1, 2**32, 2**63 - 1, 2**63, -1, -32, -33, -128, -129, -32768,
+     -32769, -2**31, -2**31 - 1, -2**63]))
+_group = st.one_of(_ints, st.tuples(*[st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                                 st.integers(-2**53, 2**53))] * 3))
+
+
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled encoder was not built here")
+@settings(max_examples=3000, deadline=None)
+@given(st.tuples(_ints, _ints, _ints, _ints), st.floats(allow_nan=True, allow_infinity=True),
+       _ints, st.booleans(), st.lists(_group, max_size=8))
+def test_the_compiled_encoder_writes_the_bytes_of_msgpack(head, t_send, answers, seal, groups):
+    """Byte for byte what msgpack.Packer makes of the same list, with zlib.crc32's trailer."""
+    args = (*head, t_send, answers, seal, *groups)
+    fast = kernels.wire.encode(*args)
+    assert fast == wire.encode_reference(*args)
+    items = [wire.VERSION, *head, float(t_send), answers]
+    for g in groups:
+        items += [g] if isinstance(g, int) else [float(v) for v in g]
+    body = msgpack.Packer(use_bin_type=True, use_single_float=False).pack(items)
+    assert fast == (body + zlib.crc32(body).to_bytes(4, "big") if seal else body)
+
+
+def test_the_encoder_refuses_what_msgpack_refuses_or_cannot_frame():
+    for enc in filter(None, (kernels.wire.encode if kernels.wire else None, wire.encode_reference)):
+        with pytest.raises(OverflowError):
+            enc(2, 2**64, 0, 1, 0.0, 0, True)
+        with pytest.raises((TypeError, ValueError)):
+            enc(2, 1, 0, 1, 0.0, 0, True, ("x", 1.0, 2.0))
+
+
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here")
+@settings(max_examples=3000, deadline=None)
+@given(st.sampled_from(STATES + ERRORS), ops)
+def test_the_sealed_decoder_checks_the_crc_then_decodes_as_the_reference(datagram, mutation):
+    data = mutate(datagram, mutation)
+    if len(data) <= 4:
+        return
+    body, trailer = data[:-4], data[-4:]
+    want = "integrity" if trailer != wire.crc(body) else wire.decode_reference(body, BOUNDS)
+    assert wire.decode_sealed(data, BOUNDS) == want
+    assert kernels.wire.decode_sealed(data, BOUNDS.packed) in (want, None)
 
 
 def _plausible(ev):

@@ -12,14 +12,14 @@ import math
 import struct
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple, Sequence
+from typing import Final, NamedTuple, Sequence
 
 from ..model import kernels
 from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
 from .messages import new as _new
 
 # the optional compiled kernel (common/model/_control.c): the arithmetic of computed_torque_pd below
-_compiled_ctc = kernels.control.computed_torque_pd if kernels.control is not None else None
+_compiled_ctc: Final = kernels.control.computed_torque_pd if kernels.control is not None else None
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)

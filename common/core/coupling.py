@@ -8,6 +8,7 @@ in TRACKING; they read and update the core's scheme state.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from ..model.dynamics import gravity3, mass_and_bias
 from .control import SlaveOutput
@@ -17,7 +18,7 @@ from .schemes import limit_wave, wave_alpha
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-HISTORY = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
+HISTORY: Final = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
 
 
 def clip3(tau: Vec3, limit: Vec3 | None) -> Vec3:

@@ -6,14 +6,14 @@ every tick, and a frozen dataclass costs several times more to construct.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 # Named tuples built on the hot path go through ``new`` (tuple.__new__, what namedtuple's
 # _make does): the generated __new__ is a Python-level call and costs twice as much.
-new = tuple.__new__
+new: Final = tuple.__new__
 
 
 class MasterState(NamedTuple):

@@ -25,21 +25,19 @@ import hmac
 import math
 import secrets
 from dataclasses import dataclass, field
-from typing import NamedTuple, Union
-
-import msgpack
+from typing import Final, NamedTuple, Union
 
 from .messages import MasterState, SlaveErrors, new as _new
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
-                   decode, version_of)
+                   decode, decode_sealed, encode, version_of)
 
 __all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS"]
 
-WINDOW = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
-WINDOW_MASK = (1 << WINDOW) - 1
-MAX_RATE_HZ = 20000.0  # the fastest a peer can count its seq (the settings' maximum rate)
-SEQ_SLACK = 2 * WINDOW  # a seq may lead the elapsed time by this much (queued, reordered)
+WINDOW: Final = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
+WINDOW_MASK: Final = (1 << WINDOW) - 1
+MAX_RATE_HZ: Final = 20000.0  # the fastest a peer can count its seq (the settings' maximum rate)
+SEQ_SLACK: Final = 2 * WINDOW  # a seq may lead the elapsed time by this much (queued, reordered)
 
 
 def new_session_id() -> int:
@@ -98,7 +96,7 @@ class Link(enum.Enum):
     CLOSED = "closed"      # the peer said bye
 
 
-LINK_TRANSITIONS: dict[tuple[Link, str], Link] = {
+LINK_TRANSITIONS: Final[dict[tuple[Link, str], Link]] = {
     (Link.WAITING, "valid"): Link.UP,
     (Link.UP, "valid"): Link.UP,
     (Link.DOWN, "valid"): Link.UP,
@@ -156,7 +154,6 @@ class Endpoint:
         self._trailer = MAC_LEN if key is not None else CRC_LEN
         self._next_hello = -math.inf
         self._next_hello_reply = -math.inf
-        self._packer = msgpack.Packer(use_bin_type=True, use_single_float=False)
 
     # -- state machine -------------------------------------------------------------
     def _transition(self, event: str) -> tuple[Link, Link]:
@@ -217,13 +214,13 @@ class Endpoint:
         t = self._trailer
         if n <= t:
             return [self._reject("mac" if self.key is not None else "integrity")]
-        body, check = data[:-t], data[-t:]
         if self.key is not None:
+            body, check = data[:-t], data[-t:]
             if not hmac.compare_digest(check, hmac.new(self.key, body, hashlib.sha256).digest()[:MAC_LEN]):
                 return [self._reject("mac")]
-        elif check != crc(body):
-            return [self._reject("integrity")]
-        d = decode(body, self.bounds)  # the format, then plausibility (wire, plausibility)
+            d = decode(body, self.bounds)  # the format, then plausibility (wire, plausibility)
+        else:
+            d = decode_sealed(data, self.bounds)  # the CRC, the format, then plausibility
         if isinstance(d, str):
             return [self._reject(d)]
         mtype, session, echo, seq, t_send, answers = d[:6]
@@ -360,24 +357,18 @@ class Endpoint:
 
     def encode_hello(self, now: float) -> bytes:
         self.counters.tx += 1
-        return self._seal(self._packer.pack([VERSION, HELLO, self.session, self._echo, self.seq, float(now), 0]))
+        return self._seal(encode(HELLO, self.session, self._echo, self.seq, float(now), 0, False))
 
     def encode_bye(self, now: float) -> bytes:
         self.counters.tx += 1
-        return self._seal(self._packer.pack([VERSION, BYE, self.session, self._echo, self.seq, float(now), 0]))
+        return self._seal(encode(BYE, self.session, self._echo, self.seq, float(now), 0, False))
 
     def encode_state(self, m: MasterState, now: float) -> bytes:
-        q, qd, qdd, en, w = m.q, m.qd, m.qdd, m.energy, m.wave
-        return self._seal(self._packer.pack([
-            VERSION, STATE, self.session, self._echo, self._data_seq(m.seq), float(now), 0,
-            float(q[0]), float(q[1]), float(q[2]), float(qd[0]), float(qd[1]), float(qd[2]),
-            float(qdd[0]), float(qdd[1]), float(qdd[2]), float(en[0]), float(en[1]), float(en[2]),
-            float(w[0]), float(w[1]), float(w[2]), self.scheme]))
+        body = encode(STATE, self.session, self._echo, self._data_seq(m.seq), float(now), 0, self.key is None,
+                      m.q, m.qd, m.qdd, m.energy, m.wave, self.scheme)
+        return body if self.key is None else self._seal(body)
 
     def encode_errors(self, m: SlaveErrors, now: float) -> bytes:
-        e, ed, edd, en, w = m.e, m.ed, m.edd, m.energy, m.wave
-        return self._seal(self._packer.pack([
-            VERSION, ERRORS, self.session, self._echo, self._data_seq(m.seq), float(now), int(m.answers),
-            float(e[0]), float(e[1]), float(e[2]), float(ed[0]), float(ed[1]), float(ed[2]),
-            float(edd[0]), float(edd[1]), float(edd[2]), int(m.status), float(en[0]), float(en[1]), float(en[2]),
-            float(w[0]), float(w[1]), float(w[2]), self.scheme]))
+        body = encode(ERRORS, self.session, self._echo, self._data_seq(m.seq), float(now), int(m.answers),
+                      self.key is None, m.e, m.ed, m.edd, int(m.status), m.energy, m.wave, self.scheme)
+        return body if self.key is None else self._seal(body)

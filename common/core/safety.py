@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Final
 
 
 class SlaveMode(enum.IntEnum):
@@ -33,7 +34,7 @@ class SlaveMode(enum.IntEnum):
     WAITING = 3    # no master state yet (also a hold)
 
 
-SLAVE_TRANSITIONS: dict[tuple[SlaveMode, str], SlaveMode] = {
+SLAVE_TRANSITIONS: Final[dict[tuple[SlaveMode, str], SlaveMode]] = {
     (SlaveMode.WAITING, "state"): SlaveMode.RESUMING,
     (SlaveMode.HOLD, "state"): SlaveMode.RESUMING,
     (SlaveMode.RESUMING, "state"): SlaveMode.RESUMING,
@@ -56,7 +57,7 @@ class MasterMode(enum.IntEnum):
     WAITING = 3
 
 
-MASTER_TRANSITIONS: dict[tuple[MasterMode, str], MasterMode] = {
+MASTER_TRANSITIONS: Final[dict[tuple[MasterMode, str], MasterMode]] = {
     (MasterMode.WAITING, "link_up"): MasterMode.FEEDBACK,
     (MasterMode.NO_FEEDBACK, "link_up"): MasterMode.FEEDBACK,
     (MasterMode.FEEDBACK, "link_up"): MasterMode.FEEDBACK,

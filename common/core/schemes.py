@@ -28,11 +28,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Final
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-SCHEMES = ("paper", "tdpa", "wave")
-SCHEME_CODES = {name: i for i, name in enumerate(SCHEMES)}
+SCHEMES: Final = ("paper", "tdpa", "wave")
+SCHEME_CODES: Final = {name: i for i, name in enumerate(SCHEMES)}
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 from math import isfinite
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable, ClassVar, Final
 
 from ..model import compiled
 from .cores import MasterCore, SlaveCore, command
@@ -32,12 +32,12 @@ from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, 
 
 # refusals that say the peer (or the network) sent something wrong: a WARNING, rate-limited.
 # The others (stale, duplicate, too_old, unbound) are what delay, reordering and restarts do.
-BENIGN_REASONS = frozenset(("stale", "duplicate", "too_old", "unbound"))
-LOG_EVERY_S = 5.0
+BENIGN_REASONS: Final = frozenset(("stale", "duplicate", "too_old", "unbound"))
+LOG_EVERY_S: Final = 5.0
 
 ZERO = (0.0, 0.0, 0.0)
-NAN = float("nan")
-NOT_STARTED = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
+NAN: Final = float("nan")
+NOT_STARTED: Final = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
 
 
 class Side:

@@ -13,33 +13,41 @@ carry a clock or an angle at a precision nobody asked for.  The Python code here
 reference; ``common.model._wire`` is the same decoder in C (tests hold the two equal over
 mutated datagrams), used where it was built.  It returns None for a body outside the plain
 grammar (anything but an array of integers and floats), which the reference then names.
+
+``encode(...)`` makes a body (and its CRC trailer when asked): ``encode_reference`` with
+msgpack, or the C encoder of ``common.model._wire``, which writes the same bytes (tests hold
+the two equal over random values) in a fraction of the time: one datagram each way every
+tick, in the daemons and the virtual runner alike.
 """
 
 from __future__ import annotations
 
 import math
 import zlib
+from typing import Final
 
 import msgpack
 
 from ..model import kernels
 
-VERSION = 3
+VERSION: Final = 3
 HELLO, STATE, ERRORS, BYE = 1, 2, 3, 4
-HEADER = 7                     # version, type, session, peer_session, seq, t_send, answers
+HEADER: Final = 7                     # version, type, session, peer_session, seq, t_send, answers
 # STATE:  q[3] qd[3] qdd[3] energy[3] wave[3] (float64) scheme (int)
 # ERRORS: e[3] ed[3] edd[3] (float64) status (int) energy[3] wave[3] (float64) scheme (int)
-LENGTHS = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 16, ERRORS: HEADER + 17}
-FLOATS = {STATE: tuple(range(15)), ERRORS: tuple(range(9)) + tuple(range(10, 16))}
-INTS = {STATE: (15,), ERRORS: (9, 16)}
-MAX_DATAGRAM = 512             # bytes on the wire, trailer included
-MAC_LEN = 16
-CRC_LEN = 4
-U63 = (1 << 63) - 1
+LENGTHS: Final = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 16, ERRORS: HEADER + 17}
+FLOATS: Final = {STATE: tuple(range(15)), ERRORS: tuple(range(9)) + tuple(range(10, 16))}
+INTS: Final = {STATE: (15,), ERRORS: (9, 16)}
+MAX_DATAGRAM: Final = 512             # bytes on the wire, trailer included
+MAC_LEN: Final = 16
+CRC_LEN: Final = 4
+U63: Final = (1 << 63) - 1
 # every valid body starts with a msgpack array header of 7 (fixarray) or 23-24 (array16)
-FIRST_BYTES = frozenset((0x90 | HEADER, 0xDC))
+FIRST_BYTES: Final = frozenset((0x90 | HEADER, 0xDC))
 
-_compiled = kernels.wire.decode if kernels.wire is not None else None
+_compiled: Final = kernels.wire.decode if kernels.wire is not None else None
+_compiled_sealed: Final = kernels.wire.decode_sealed if kernels.wire is not None else None
+_PACKER: Final = msgpack.Packer(use_bin_type=True, use_single_float=False)
 
 
 def crc(body: bytes) -> bytes:
@@ -55,7 +63,7 @@ def version_of(data: bytes) -> int | None:
 
 
 # the size of each msgpack integer / float element by its first byte (the plain grammar)
-_INT_SIZES = {0xCC: 2, 0xCD: 3, 0xCE: 5, 0xCF: 9, 0xD0: 2, 0xD1: 3, 0xD2: 5, 0xD3: 9}
+_INT_SIZES: Final = {0xCC: 2, 0xCD: 3, 0xCE: 5, 0xCF: 9, 0xD0: 2, 0xD1: 3, 0xD2: 5, 0xD3: 9}
 
 
 def _float_widths(body: bytes, n: int) -> list[int] | None:
@@ -121,6 +129,40 @@ def decode_reference(body: bytes, bounds=None) -> tuple | str:
         if why is not None:
             return why
     return (mtype, session, echo, seq, t_send, answers, *payload)
+
+
+def encode_reference(mtype: int, session: int, echo: int, seq: int, t_send: float, answers: int, seal: bool,
+                     *groups) -> bytes:
+    """The body of the list [VERSION, mtype, session, echo, seq, t_send, answers, *groups
+    flattened], a group being an int or a tuple of numbers sent as float64; with ``seal``
+    its CRC-32 trailer follows."""
+    items: list = [VERSION, mtype, session, echo, seq, float(t_send), answers]
+    for g in groups:
+        if isinstance(g, int):
+            items.append(g)
+        else:
+            items.extend([float(v) for v in g])
+    body = _PACKER.pack(items)
+    return body + crc(body) if seal else body
+
+
+encode: Final = kernels.wire.encode if kernels.wire is not None else encode_reference
+"""``encode(mtype, session, echo, seq, t_send, answers, seal, *groups)``: the C encoder where
+it was built, else ``encode_reference``; the same bytes."""
+
+
+def decode_sealed(data: bytes, bounds=None) -> tuple | str:
+    """``decode`` of a datagram that ends in a CRC-32 trailer (no key), which is checked
+    first: ``"integrity"`` when it does not match the body."""
+    if _compiled_sealed is not None:
+        out = _compiled_sealed(data, bounds.packed if bounds is not None else None)
+        if out is not None:
+            return out
+        return decode_reference(data[:-CRC_LEN], bounds)
+    body = data[:-CRC_LEN]
+    if data[-CRC_LEN:] != crc(body):
+        return "integrity"
+    return decode(body, bounds)
 
 
 def decode(body: bytes, bounds=None) -> tuple | str:

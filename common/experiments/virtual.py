@@ -15,6 +15,7 @@ script at t = 0.
 
 from __future__ import annotations
 
+import gc
 import logging
 import struct
 import time
@@ -120,31 +121,41 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     m_true, s_true = mdev.true_position, sdev.true_position
     mcore, score = master.core, slave.core
     m_obs, s_obs = mcore.observer.total, score.observer.total
-    for i in range(n):
-        t = i * dt
-        for d in s2m_out(t, dt):
-            m_recv(d, t)
-        for d in m_tick(t):
-            m2s_send(d, t)
-        for d in m2s_out(t, dt):
-            s_recv(d, t)
-        for d in s_tick(t):
-            s2m_send(d, t)
-        em, es = mcore.e, score.e
-        ta, th = sdev.applied, mdev.applied
-        mask = sdev.contact_mask
-        rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask,
-                     m_obs(), s_obs(), *sdev.env_torque)
-        if xrows is not None:
-            xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
-        if probe is not None:
-            probe(t, master, slave)
-        if (i & 4095) == 4095:
-            if on_rows is not None:
-                on_rows(bytes(rows[sent:]))
-                sent = len(rows)
-            if bar is not None:
-                bar.update(4096 * dt)
+    # the loop makes no reference cycles: its garbage goes by reference counting, and the
+    # cyclic collector, run every 2000 allocations or so, would only walk the live objects.
+    # Collected once here; on again after the loop.
+    gc.collect()
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for i in range(n):
+            t = i * dt
+            for d in s2m_out(t, dt):
+                m_recv(d, t)
+            for d in m_tick(t):
+                m2s_send(d, t)
+            for d in m2s_out(t, dt):
+                s_recv(d, t)
+            for d in s_tick(t):
+                s2m_send(d, t)
+            em, es = mcore.e, score.e
+            ta, th = sdev.applied, mdev.applied
+            mask = sdev.contact_mask
+            rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask,
+                         m_obs(), s_obs(), *sdev.env_torque)
+            if xrows is not None:
+                xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
+            if probe is not None:
+                probe(t, master, slave)
+            if (i & 4095) == 4095:
+                if on_rows is not None:
+                    on_rows(bytes(rows[sent:]))
+                    sent = len(rows)
+                if bar is not None:
+                    bar.update(4096 * dt)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
     if on_rows is not None and sent < len(rows):
         on_rows(bytes(rows[sent:]))
     if bar is not None:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import enum
 import importlib
 import math
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, Final, NamedTuple
 
 try:
     from mypy_extensions import mypyc_attr
@@ -34,7 +34,7 @@ Vec3 = tuple[float, float, float]
 # The Phantom Omni's figures, shared by its backends.
 # Encoder resolution: the Omni's nominal position resolution is about 0.055 mm
 # at the stylus (> 450 dpi); over the 0.135 m links that is ~4e-4 rad per count.
-DEFAULT_ENCODER_QUANTUM = 4.0e-4
+DEFAULT_ENCODER_QUANTUM: Final = 4.0e-4
 # Torque limit per joint, N*m.  The Omni exerts at most 3.3 N at the stylus;
 # through 0.135 m links that is ~0.45 N*m; we keep a margin below it.
 DEFAULT_TORQUE_LIMIT: Vec3 = (0.35, 0.35, 0.35)
@@ -52,7 +52,7 @@ class Lifecycle(enum.Enum):
     FINALIZED = "finalized"
 
 
-TRANSITIONS: dict[tuple[Lifecycle, str], Lifecycle] = {
+TRANSITIONS: Final[dict[tuple[Lifecycle, str], Lifecycle]] = {
     (Lifecycle.UNCONFIGURED, "configure"): Lifecycle.INACTIVE,
     (Lifecycle.INACTIVE, "activate"): Lifecycle.ACTIVE,
     (Lifecycle.ACTIVE, "deactivate"): Lifecycle.INACTIVE,
@@ -204,7 +204,7 @@ class Device:
 
 # Backends by name, imported only when asked for (python-can style), so a
 # machine without OpenHaptics never imports its binding.
-BACKENDS: dict[str, str] = {
+BACKENDS: Final[dict[str, str]] = {
     "simulated": "common.hal.sim.plant:SimulatedOmni",
     "openhaptics": "common.hal.openhaptics:OpenHapticsOmni",
 }

@@ -1,5 +1,5 @@
-/* The datagram decoder of common/core/wire.py (decode_reference) in C, optional
- * (common.model._wire).  decode(body: bytes) -> tuple | str | None:
+/* The datagram decoder and data encoder of common/core/wire.py in C, optional
+ * (common.model._wire).  decode(body: bytes, bounds) -> tuple | str | None:
  *   a tuple (type, session, peer_session, seq, t_send, answers, *payload) for a body that
  *   passes, the name of the reason for one that does not, in the reference's order, and
  *   None for a body outside the plain grammar (anything but one msgpack array of integers
@@ -116,17 +116,13 @@ static const char *implausible(const double *B, int mtype, const elem *p) {
     return extension(B, p + 10);
 }
 
-static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+static PyObject *decode_parsed(PyObject *self, const unsigned char *b, Py_ssize_t len, PyObject *bounds) {
     (void)self;
-    if (nargs != 2 || !PyBytes_Check(args[0]) || !(args[1] == Py_None || (PyBytes_Check(args[1])
-            && PyBytes_GET_SIZE(args[1]) == 15 * (Py_ssize_t)sizeof(double)))) {
-        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (15 float64) | None)");
+    if (!(bounds == Py_None || (PyBytes_Check(bounds) && PyBytes_GET_SIZE(bounds) == 15 * (Py_ssize_t)sizeof(double)))) {
+        PyErr_SetString(PyExc_TypeError, "decode: bounds are bytes (15 float64) or None");
         return NULL;
     }
-    PyObject *arg = args[0];
-    const double *B = args[1] == Py_None ? NULL : (const double *)PyBytes_AS_STRING(args[1]);
-    const unsigned char *b = (const unsigned char *)PyBytes_AS_STRING(arg);
-    Py_ssize_t len = PyBytes_GET_SIZE(arg);
+    const double *B = bounds == Py_None ? NULL : (const double *)PyBytes_AS_STRING(bounds);
     elem e[MAX_ELEMS];
     int n = 0;
     int rc = parse(b, len, e, &n);
@@ -170,12 +166,185 @@ static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     return out;
 }
 
+static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (15 float64) | None)");
+        return NULL;
+    }
+    return decode_parsed(self, (const unsigned char *)PyBytes_AS_STRING(args[0]), PyBytes_GET_SIZE(args[0]), args[1]);
+}
+
+/* -- CRC-32 (zlib.crc32's) ----------------------------------------------------------
+ * Slicing by 8 (Kounavis and Berry, "A Systematic Approach to Building High Performance
+ * Software-based CRC Generators", 2005): eight bytes a step through eight tables, several
+ * times the byte-at-a-time loop, which took 6 % of a virtual run.  Little-endian loads are
+ * assembled byte by byte, so the result is the same on any host. */
+static uint32_t crc_table[8][256];
+
+static void crc_init(void) {
+    for (uint32_t i = 0; i < 256; i++) {
+        uint32_t c = i;
+        for (int k = 0; k < 8; k++) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+        crc_table[0][i] = c;
+    }
+    for (uint32_t i = 0; i < 256; i++)
+        for (int t = 1; t < 8; t++)
+            crc_table[t][i] = (crc_table[t - 1][i] >> 8) ^ crc_table[0][crc_table[t - 1][i] & 0xFF];
+}
+
+static uint32_t crc32_of(const unsigned char *b, Py_ssize_t n) {
+    uint32_t c = 0xFFFFFFFFu;
+    while (n >= 8) {
+        uint32_t lo = c ^ ((uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24);
+        uint32_t hi = (uint32_t)b[4] | (uint32_t)b[5] << 8 | (uint32_t)b[6] << 16 | (uint32_t)b[7] << 24;
+        c = crc_table[7][lo & 0xFF] ^ crc_table[6][(lo >> 8) & 0xFF] ^ crc_table[5][(lo >> 16) & 0xFF]
+            ^ crc_table[4][lo >> 24] ^ crc_table[3][hi & 0xFF] ^ crc_table[2][(hi >> 8) & 0xFF]
+            ^ crc_table[1][(hi >> 16) & 0xFF] ^ crc_table[0][hi >> 24];
+        b += 8;
+        n -= 8;
+    }
+    while (n-- > 0) c = crc_table[0][(c ^ *b++) & 0xFF] ^ (c >> 8);
+    return c ^ 0xFFFFFFFFu;
+}
+
+static PyObject *decode_sealed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2 || !PyBytes_Check(args[0]) || PyBytes_GET_SIZE(args[0]) <= 4) {
+        PyErr_SetString(PyExc_TypeError, "decode_sealed(datagram: bytes of more than 4, bounds)");
+        return NULL;
+    }
+    const unsigned char *b = (const unsigned char *)PyBytes_AS_STRING(args[0]);
+    Py_ssize_t len = PyBytes_GET_SIZE(args[0]) - 4;
+    if (crc32_of(b, len) != (uint32_t)be(b + len, 4)) return reason("integrity");
+    return decode_parsed(self, b, len, args[1]);
+}
+
+/* -- the encoder ------------------------------------------------------------------- */
+typedef struct { unsigned char *p; Py_ssize_t n, cap; } out_buf;
+
+static void put(out_buf *o, const unsigned char *b, Py_ssize_t n) {
+    if (o->n + n <= o->cap) memcpy(o->p + o->n, b, (size_t)n);
+    o->n += n;  /* (past cap: counted, reported as an error by the caller) */
+}
+
+static void put_be(out_buf *o, unsigned char tag, uint64_t v, int w) {
+    unsigned char b[9];
+    b[0] = tag;
+    for (int j = 0; j < w; j++) b[1 + j] = (unsigned char)(v >> (8 * (w - 1 - j)));
+    put(o, b, 1 + w);
+}
+
+static void put_double(out_buf *o, double d) {
+    uint64_t raw;
+    memcpy(&raw, &d, 8);
+    put_be(o, 0xcb, raw, 8);
+}
+
+/* an int as msgpack packs it: the shortest form, unsigned forms for non-negative values */
+static int put_int(out_buf *o, PyObject *v) {
+    int overflow = 0;
+    long long x = PyLong_AsLongLongAndOverflow(v, &overflow);
+    if (x == -1 && PyErr_Occurred()) return -1;
+    if (overflow > 0) {
+        unsigned long long u = PyLong_AsUnsignedLongLong(v);
+        if (u == (unsigned long long)-1 && PyErr_Occurred()) return -1;
+        put_be(o, 0xcf, u, 8);
+        return 0;
+    }
+    if (overflow < 0) {
+        PyErr_SetString(PyExc_OverflowError, "int too big to convert");
+        return -1;
+    }
+    if (x >= 0) {
+        uint64_t u = (uint64_t)x;
+        if (u < 0x80) { unsigned char b = (unsigned char)u; put(o, &b, 1); }
+        else if (u <= 0xff) put_be(o, 0xcc, u, 1);
+        else if (u <= 0xffff) put_be(o, 0xcd, u, 2);
+        else if (u <= 0xffffffffULL) put_be(o, 0xce, u, 4);
+        else put_be(o, 0xcf, u, 8);
+    } else {
+        if (x >= -32) { unsigned char b = (unsigned char)(int8_t)x; put(o, &b, 1); }
+        else if (x >= -128) put_be(o, 0xd0, (uint64_t)(uint8_t)(int8_t)x, 1);
+        else if (x >= -32768) put_be(o, 0xd1, (uint64_t)(uint16_t)(int16_t)x, 2);
+        else if (x >= -2147483648LL) put_be(o, 0xd2, (uint64_t)(uint32_t)(int32_t)x, 4);
+        else put_be(o, 0xd3, (uint64_t)x, 8);
+    }
+    return 0;
+}
+
+#define ENCODE_MAX 512
+
+static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 7) {
+        PyErr_SetString(PyExc_TypeError, "encode(mtype, session, echo, seq, t_send, answers, seal, *groups)");
+        return NULL;
+    }
+    Py_ssize_t count = HEADER;
+    for (Py_ssize_t a = 7; a < nargs; a++) {
+        PyObject *g = args[a];
+        if (PyTuple_Check(g)) count += PyTuple_GET_SIZE(g);
+        else if (PyLong_Check(g)) count += 1;
+        else {
+            PyErr_SetString(PyExc_TypeError, "encode: a group is an int or a tuple of numbers");
+            return NULL;
+        }
+    }
+    unsigned char buf[ENCODE_MAX];
+    out_buf o = {buf, 0, ENCODE_MAX};
+    if (count <= 15) { unsigned char b = (unsigned char)(0x90 | count); put(&o, &b, 1); }
+    else if (count <= 0xffff) put_be(&o, 0xdc, (uint64_t)count, 2);
+    else { PyErr_SetString(PyExc_ValueError, "encode: too many elements"); return NULL; }
+    PyObject *version = PyLong_FromLong(VERSION);
+    if (!version) return NULL;
+    int bad = put_int(&o, version);
+    Py_DECREF(version);
+    for (int a = 0; a < 4 && !bad; a++) {  /* mtype, session, echo, seq */
+        if (!PyLong_Check(args[a])) { PyErr_SetString(PyExc_TypeError, "encode: header fields are ints"); return NULL; }
+        bad = put_int(&o, args[a]);
+    }
+    if (bad) return NULL;
+    double t = PyFloat_AsDouble(args[4]);
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    put_double(&o, t);
+    if (!PyLong_Check(args[5])) { PyErr_SetString(PyExc_TypeError, "encode: answers is an int"); return NULL; }
+    if (put_int(&o, args[5])) return NULL;
+    int seal = PyObject_IsTrue(args[6]);
+    if (seal < 0) return NULL;
+    for (Py_ssize_t a = 7; a < nargs; a++) {
+        PyObject *g = args[a];
+        if (PyLong_Check(g)) {
+            if (put_int(&o, g)) return NULL;
+            continue;
+        }
+        for (Py_ssize_t j = 0; j < PyTuple_GET_SIZE(g); j++) {
+            double d = PyFloat_AsDouble(PyTuple_GET_ITEM(g, j));
+            if (d == -1.0 && PyErr_Occurred()) return NULL;
+            put_double(&o, d);
+        }
+    }
+    if (o.n + 4 > ENCODE_MAX) { PyErr_SetString(PyExc_ValueError, "encode: datagram too long"); return NULL; }
+    if (seal) {
+        uint32_t c = crc32_of(buf, o.n);
+        unsigned char b[4] = {(unsigned char)(c >> 24), (unsigned char)(c >> 16), (unsigned char)(c >> 8),
+                              (unsigned char)c};
+        put(&o, b, 4);
+    }
+    return PyBytes_FromStringAndSize((const char *)buf, o.n);
+}
+
 static PyMethodDef methods[] = {
     {"decode", (PyCFunction)(void (*)(void))decode, METH_FASTCALL,
      "decode(body, bounds): tuple, reason, or None (outside the plain grammar)"},
+    {"decode_sealed", (PyCFunction)(void (*)(void))decode_sealed, METH_FASTCALL,
+     "decode_sealed(datagram, bounds): 'integrity' when its CRC-32 trailer does not match, else decode(body, bounds)"},
+    {"encode", (PyCFunction)(void (*)(void))encode, METH_FASTCALL,
+     "encode(mtype, session, echo, seq, t_send, answers, seal, *groups): the body (and its CRC-32 when seal)"},
     {NULL, NULL, 0, NULL},
 };
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_wire", NULL, -1, methods};
 
-PyMODINIT_FUNC PyInit__wire(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__wire(void) {
+    crc_init();
+    return PyModule_Create(&module);
+}

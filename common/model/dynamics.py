@@ -31,18 +31,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Sequence
+from typing import Final, Sequence
 
 import numpy as np
 
-HALF_PI = 0.5 * math.pi
+HALF_PI: Final = 0.5 * math.pi
 
 # Link lengths of the Phantom Omni (Silva et al. 2009, "Phantom Omni haptic
 # device: kinematic and manipulability", ref [23] of the paper).
-LINK_1 = 0.135
-LINK_2 = 0.135
+LINK_1: Final = 0.135
+LINK_2: Final = 0.135
 
-CORIOLIS_FORMS = ("christoffel", "printed")
+CORIOLIS_FORMS: Final = ("christoffel", "printed")
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ def _solve_small(g: list[list[float]], b: list[float]) -> list[float]:
 
 # subsets of up to three constraints, smallest first: the first one whose solution is
 # consistent is the solution of the impact problem (a strictly convex QP)
-_SUBSETS = sorted(range(1, 8), key=lambda s: (bin(s).count("1"), s))
+_SUBSETS: Final = sorted(range(1, 8), key=lambda s: (bin(s).count("1"), s))
 
 
 def impact(m: Sequence[float], cons: list, v: Sequence[float]) -> tuple[float, float, float]:

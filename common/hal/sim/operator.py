@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Final, Sequence
 
 from ...model.dynamics import OmniParameters, gravity3
 from .environment import HandImpedance, Operator
@@ -44,7 +44,7 @@ class ReactiveSettings:
 
 
 PUSH, HOLD, WITHDRAWN = "push", "hold", "withdrawn"
-BLEND_S = 0.6  # s over which a withdrawal's start joins the plan's way out
+BLEND_S: Final = 0.6  # s over which a withdrawal's start joins the plan's way out
 
 
 class ReactiveOperator(Operator):

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any, Sequence
+from typing import Any, Final, Sequence
 
 from ...model import kernels
 from ...model.dynamics import JointLimits, PhantomOmni, mass_and_bias
@@ -35,8 +35,8 @@ from ..device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT, Device, Devi
 from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
-_plant: Any = kernels.plant  # the module, or None where it was not built
-_new = tuple.__new__
+_plant: Final[Any] = kernels.plant  # the module, or None where it was not built
+_new: Final = tuple.__new__
 _ZERO = (0.0, 0.0, 0.0)
 
 
