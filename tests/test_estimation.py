@@ -63,19 +63,38 @@ def test_first_sample_starts_at_rest_and_bad_bandwidth_is_refused():
             JointStateEstimator(bad)
 
 
-def test_compiled_tracking_step_equals_the_python_reference():
+def _reference_step(x, v, a, q, dt, gains):
+    """The tracking filter's correction as first written, on lists, joint by joint: the oracle."""
+    alpha, beta, gamma = gains
+    hdt2 = 0.5 * dt * dt
+    for i in range(3):
+        r = q[i] - (x[i] + dt * v[i] + hdt2 * a[i])
+        x[i] += dt * v[i] + hdt2 * a[i] + alpha * r
+        v[i] += dt * a[i] + beta * r
+        a[i] += gamma * r
+    return tuple(x), tuple(v), tuple(a)
+
+
+def test_the_estimator_equals_the_list_reference_bit_for_bit_at_irregular_periods():
+    """Compiled (mypyc) or not, the same arithmetic in the same order as the oracle, with the
+    gains recomputed from each tick's dt (the periods here vary every tick)."""
     import random
 
-    from common.core import estimation
-
-    if estimation._compiled_step is None:
-        pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")
     rng = random.Random(3)
-    fast, ref = estimation.JointStateEstimator(20.0), estimation.JointStateEstimator(20.0)
-    ref._step = estimation._correct
-    assert fast._step is estimation._compiled_step
+    bw = 20.0
+    est = JointStateEstimator(bw)
+    omega = 2.0 * math.pi * bw
     t = 0.0
+    q = (0.1, 0.2, 0.3)
+    est.update(q, t)
+    x, v, a = list(q), [0.0] * 3, [0.0] * 3
     for i in range(20000):
-        t += 1 / 1600 * rng.uniform(0.5, 1.5)  # irregular periods: the gains change every tick
+        dt = 1 / 1600 * rng.uniform(0.5, 1.5)
+        t += dt
         q = (math.sin(t) + rng.uniform(-4e-4, 4e-4), 0.3 * t, rng.choice([0.0, 4e-4]))
-        assert fast.update(q, t) == ref.update(q, t)  # bit for bit
+        t_prev = est._t
+        step = t - t_prev
+        th = math.exp(-omega * step)
+        one = 1.0 - th
+        gains = (1.0 - th * th * th, 1.5 * one * one * (1.0 + th) / step, one * one * one / (step * step))
+        assert est.update(q, t) == _reference_step(x, v, a, q, step, gains)  # bit for bit

@@ -14,12 +14,15 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Final, NamedTuple, Sequence
 
-from ..model import kernels
+from ..model import compiled, kernels
 from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
 from .messages import new as _new
 
 # the optional compiled kernel (common/model/_control.c): the arithmetic of computed_torque_pd below
 _compiled_ctc: Final = kernels.control.computed_torque_pd if kernels.control is not None else None
+# this module compiled with mypyc: the laws call computed_torque_pd natively, which builds no
+# tuple at all; run from its source, the C kernel is the faster of the two
+_NATIVE: Final = compiled.STATE["mode"] == "compiled"
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -71,7 +74,7 @@ class Thresholds:
         return cls((math.radians(d1), math.radians(d2), math.radians(d3)))
 
 
-def _torque(k: Sequence[float], printed: bool, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
+def _torque(k: tuple[float, ...], printed: bool, q: Vec3, qd: Vec3, u: Vec3) -> Vec3:
     m11, m12, m13, m22, m23, m33, h1, h2, h3 = mass_and_bias(k, q[1], q[2], qd[0], qd[1], qd[2], printed)
     u1, u2, u3 = u
     return (m11 * u1 + m12 * u2 + m13 * u3 + h1,
@@ -95,7 +98,7 @@ def pd_acceleration(gains: Gains, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
     return _pd(gains.kp, gains.kd, qdd_ff, e, ed)
 
 
-def computed_torque_pd(k: Sequence[float], printed: bool, kp: Vec3, kd: Vec3,
+def computed_torque_pd(k: tuple[float, ...], printed: bool, kp: Vec3, kd: Vec3,
                        q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
     """Eq 13 with the u of eq 16: M(q) (q''_ff + Kd e' + Kp e) + C(q, q') q' + N(q).
 
@@ -148,12 +151,19 @@ class SlaveLaw:
         self.model = model
         self.gains = gains
         self._torque = torque_kernel(model, gains)
+        self._k = model.params.k
+        self._printed = model.coriolis_form == "printed"
+        self._kp, self._kd = gains.kp, gains.kd
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd: Vec3, qs: Vec3, qsd: Vec3, qsdd: Vec3) -> SlaveOutput:
         e = (qm[0] - qs[0], qm[1] - qs[1], qm[2] - qs[2])
         ed = (qmd[0] - qsd[0], qmd[1] - qsd[1], qmd[2] - qsd[2])
         edd = (qmdd[0] - qsdd[0], qmdd[1] - qsdd[1], qmdd[2] - qsdd[2])
-        return _new(SlaveOutput, (self._torque(qs, qsd, qmdd, e, ed), e, ed, edd))
+        if _NATIVE:
+            tau = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qs, qsd, qmdd, e, ed)
+        else:
+            tau = self._torque(qs, qsd, qmdd, e, ed)
+        return _new(SlaveOutput, (tau, e, ed, edd))
 
 
 class MasterOutput(NamedTuple):
@@ -198,6 +208,9 @@ class MasterLaw:
         self.slave_accel = slave_accel
         self._reconstruct = slave_accel == "reconstructed"
         self._torque = torque_kernel(model, gains)
+        self._k = model.params.k
+        self._printed = model.coriolis_form == "printed"
+        self._kp, self._kd = gains.kp, gains.kd
 
     def compute(self, qm: Vec3, qmd: Vec3, qmdd_answered: Vec3,
                 es: Vec3, esd: Vec3, esdd: Vec3) -> MasterOutput:
@@ -206,17 +219,20 @@ class MasterLaw:
         active = (abs(em[0]) >= eps[0], abs(em[1]) >= eps[1], abs(em[2]) >= eps[2])
         if not (active[0] or active[1] or active[2]):
             if self._always_n:
-                return _new(MasterOutput, (gravity3(self.model.params.k, qm[1], qm[2]), em, active))
+                return _new(MasterOutput, (gravity3(self._k, qm[1], qm[2]), em, active))
             return _new(MasterOutput, (ZERO3, em, active))
         emd = (-esd[0], -esd[1], -esd[2])
         if self._reconstruct:
             qsdd = (qmdd_answered[0] - esdd[0], qmdd_answered[1] - esdd[1], qmdd_answered[2] - esdd[2])
         else:
             qsdd = ZERO3
-        full = self._torque(qm, qmd, qsdd, em, emd)
+        if _NATIVE:
+            full = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qm, qmd, qsdd, em, emd)
+        else:
+            full = self._torque(qm, qmd, qsdd, em, emd)
         if self._always_n:
             # N̂(θm) at every tick, plus eq 25's remainder on the joints past their threshold
-            n = gravity3(self.model.params.k, qm[1], qm[2])
+            n = gravity3(self._k, qm[1], qm[2])
             tau = (full[0] if active[0] else n[0], full[1] if active[1] else n[1], full[2] if active[2] else n[2])
         else:
             tau = (full[0] if active[0] else 0.0,

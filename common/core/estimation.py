@@ -19,83 +19,79 @@ from __future__ import annotations
 
 import math
 
-from ..model import kernels
-
-# the optional compiled correction step (common/model/_control.c): the arithmetic of _correct below
-_compiled_step = kernels.control.tracking_step if kernels.control is not None else None
-
 Vec3 = tuple[float, float, float]
 
 
-def _correct(x: list[float], v: list[float], a: list[float], q, dt: float,
-             gains: tuple[float, float, float]) -> tuple[Vec3, Vec3, Vec3]:
-    """Predict with constant acceleration over dt, correct by the innovation; in place."""
-    alpha, beta, gamma = gains
-    hdt2 = 0.5 * dt * dt
-    # unrolled over the three joints: this runs every tick on both sides
-    r = q[0] - (x[0] + dt * v[0] + hdt2 * a[0])
-    x[0] += dt * v[0] + hdt2 * a[0] + alpha * r
-    v[0] += dt * a[0] + beta * r
-    a[0] += gamma * r
-    r = q[1] - (x[1] + dt * v[1] + hdt2 * a[1])
-    x[1] += dt * v[1] + hdt2 * a[1] + alpha * r
-    v[1] += dt * a[1] + beta * r
-    a[1] += gamma * r
-    r = q[2] - (x[2] + dt * v[2] + hdt2 * a[2])
-    x[2] += dt * v[2] + hdt2 * a[2] + alpha * r
-    v[2] += dt * a[2] + beta * r
-    a[2] += gamma * r
-    return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
-
-
 class JointStateEstimator:
-    """q, q', q'' from angle samples at irregular times."""
+    """q, q', q'' from angle samples at irregular times.
+
+    The state is nine floats, not lists: compiled (mypyc), an update then allocates
+    nothing, and its arithmetic is the Python's, in the same order.
+    """
 
     def __init__(self, bandwidth_hz: float = 30.0) -> None:
         if not (math.isfinite(bandwidth_hz) and bandwidth_hz > 0.0):
             raise ValueError(f"estimator bandwidth must be positive, got {bandwidth_hz}")
         self.omega = 2.0 * math.pi * bandwidth_hz
-        self._t: float | None = None
-        self._x = [0.0, 0.0, 0.0]
-        self._v = [0.0, 0.0, 0.0]
-        self._a = [0.0, 0.0, 0.0]
+        self._started = False
+        self._t = 0.0
+        self._x1 = self._x2 = self._x3 = 0.0
+        self._v1 = self._v2 = self._v3 = 0.0
+        self._a1 = self._a2 = self._a3 = 0.0
         self._dt_cached = -1.0
-        self._gains = (0.0, 0.0, 0.0)
-        self._step = _compiled_step or _correct
+        self._alpha = self._beta = self._gamma = 0.0
 
     def reset(self) -> None:
-        self._t = None
+        self._started = False
 
     @property
     def started(self) -> bool:
-        return self._t is not None
+        return self._started
 
     def _set_gains(self, dt: float) -> None:
         th = math.exp(-self.omega * dt)
         one = 1.0 - th
-        alpha = 1.0 - th * th * th
-        beta = 1.5 * one * one * (1.0 + th) / dt
-        gamma = one * one * one / (dt * dt)  # 2 * (0.5 (1-th)^3) / dt^2
-        self._gains = (alpha, beta, gamma)
+        self._alpha = 1.0 - th * th * th
+        self._beta = 1.5 * one * one * (1.0 + th) / dt
+        self._gamma = one * one * one / (dt * dt)  # 2 * (0.5 (1-th)^3) / dt^2
         self._dt_cached = dt
 
     def update(self, q: Vec3, now: float) -> tuple[Vec3, Vec3, Vec3]:
         """Feed one sample taken at ``now`` (s); returns (q, q', q'') estimates."""
+        if not self._started:
+            self._started = True
+            self._t = now
+            self._x1, self._x2, self._x3 = q[0], q[1], q[2]
+            self._v1 = self._v2 = self._v3 = 0.0
+            self._a1 = self._a2 = self._a3 = 0.0
+            return (q[0], q[1], q[2]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         t = self._t
-        if t is not None and now > t:  # every tick but the first
+        if now > t:  # every tick but the first
             self._t = now
             dt = now - t
             if abs(dt - self._dt_cached) > 1e-9 * dt:  # a fixed-rate loop sees one dt up to rounding
                 self._set_gains(dt)
-            return self._step(self._x, self._v, self._a, q, dt, self._gains)
-        x, v, a = self._x, self._v, self._a
-        if t is None:
-            self._t = now
-            x[0], x[1], x[2] = q
-            v[0] = v[1] = v[2] = 0.0
-            a[0] = a[1] = a[2] = 0.0
-            return (x[0], x[1], x[2]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        return (x[0], x[1], x[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])  # no time has passed
+            # predict with constant acceleration over dt, correct by the innovation,
+            # unrolled over the three joints
+            alpha, beta, gamma = self._alpha, self._beta, self._gamma
+            hdt2 = 0.5 * dt * dt
+            x, v, a = self._x1, self._v1, self._a1
+            r = q[0] - (x + dt * v + hdt2 * a)
+            self._x1 = x + (dt * v + hdt2 * a + alpha * r)
+            self._v1 = v + (dt * a + beta * r)
+            self._a1 = a + gamma * r
+            x, v, a = self._x2, self._v2, self._a2
+            r = q[1] - (x + dt * v + hdt2 * a)
+            self._x2 = x + (dt * v + hdt2 * a + alpha * r)
+            self._v2 = v + (dt * a + beta * r)
+            self._a2 = a + gamma * r
+            x, v, a = self._x3, self._v3, self._a3
+            r = q[2] - (x + dt * v + hdt2 * a)
+            self._x3 = x + (dt * v + hdt2 * a + alpha * r)
+            self._v3 = v + (dt * a + beta * r)
+            self._a3 = a + gamma * r
+        # (no time has passed: the last estimate)
+        return ((self._x1, self._x2, self._x3), (self._v1, self._v2, self._v3), (self._a1, self._a2, self._a3))
 
 
 class FiniteDifference:

@@ -279,7 +279,10 @@ static PyObject *integrate(PyObject *self, PyObject *const *args, Py_ssize_t nar
     }
     double m[3];
     for (int i = 0; i < 3; i++) m[i] = quantum > 0.0 ? rint(q[i] / quantum) * quantum : q[i];
-    return Py_BuildValue("(diiddd(ddd))", t, mask, at_stop, e[0], e[1], e[2], m[0], m[1], m[2]);
+    PyObject *items[7] = {PyFloat_FromDouble(t), PyLong_FromLong(mask), PyLong_FromLong(at_stop),
+                          PyFloat_FromDouble(e[0]), PyFloat_FromDouble(e[1]), PyFloat_FromDouble(e[2]),
+                          omni_tuple3(m[0], m[1], m[2])};
+    return omni_tuple(7, items);
 }
 
 /* hand_torque(spec: bytes, table: buffer of float64, j: int, dt: float, q: list, qd: list) -> (e1, e2, e3)
@@ -310,7 +313,7 @@ static PyObject *hand_torque(PyObject *self, PyObject *const *args, Py_ssize_t n
     double g[3];
     omni_gravity(c, q[1], q[2], g);  /* c[7..9] hold k8, k9, k10 at their offsets in k */
     double g2 = g[1], g3 = g[2];
-    return Py_BuildValue("(ddd)", K1 * (r1 + rd1 * dt - q[0]) + B1 * (rd1 - qd[0]),
+    return omni_tuple3(K1 * (r1 + rd1 * dt - q[0]) + B1 * (rd1 - qd[0]),
                          K2 * (r2 + rd2 * dt - q[1]) + B2 * (rd2 - qd[1]) + s * g2,
                          K3 * (r3 + rd3 * dt - q[2]) + B3 * (rd3 - qd[2]) + s * g3);
 }

@@ -103,7 +103,7 @@ class JointLimits:
         d = q3 - q2
         return self.elbow_lower <= d <= self.elbow_upper
 
-    def project(self, q: list[float], qd: list[float], k: Sequence[float] | None = None,
+    def project(self, q: list[float], qd: list[float], k: tuple[float, ...] | None = None,
                 restitution: float = 0.0) -> bool:
         """A hard stop: clamp q in place onto the allowed set, then an impact in the metric of M.
 
@@ -213,7 +213,7 @@ _UNIT = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
 # Scalar kernels (hot path)
 # ---------------------------------------------------------------------------
 
-def mass_matrix6(k: Sequence[float], q2: float, q3: float) -> tuple[float, float, float, float, float, float]:
+def mass_matrix6(k: tuple[float, ...], q2: float, q3: float) -> tuple[float, float, float, float, float, float]:
     """The six distinct entries of M (m11, m12, m13, m22, m23, m33), eq 5 (from ``mass_and_bias``)."""
     r = mass_and_bias(k, q2, q3, 0.0, 0.0, 0.0)
     return (r[0], r[1], r[2], r[3], r[4], r[5])
@@ -243,15 +243,19 @@ def coriolis_entries(k: Sequence[float], q2: float, q3: float,
     return (c11, c12, c13, c21, 0.0, c23_, c31, c32, 0.0)
 
 
-def bias_terms(k: Sequence[float], q2: float, q3: float,
+def bias_terms(k: tuple[float, ...], q2: float, q3: float,
                qd1: float, qd2: float, qd3: float, printed: bool = False) -> tuple[float, float, float]:
     """C(q, q') q' + N(q) as three floats (from ``mass_and_bias``)."""
     r = mass_and_bias(k, q2, q3, qd1, qd2, qd3, printed)
     return (r[6], r[7], r[8])
 
 
-def mass_and_bias(k: Sequence[float], q2: float, q3: float, qd1: float, qd2: float, qd3: float,
-                  printed: bool = False) -> tuple[float, ...]:
+# (m11, m12, m13, m22, m23, m33, h1, h2, h3): a fixed-length tuple, which mypyc keeps unboxed
+MassBias = tuple[float, float, float, float, float, float, float, float, float]
+
+
+def mass_and_bias(k: tuple[float, ...], q2: float, q3: float, qd1: float, qd2: float, qd3: float,
+                  printed: bool = False) -> MassBias:
     """(m11, m12, m13, m22, m23, m33, h1, h2, h3) with h = C q' + N, sharing four trig calls.
 
     The one definition of M and h in Python (eqs 5-7, with the Christoffel c13/c31 unless
@@ -279,7 +283,7 @@ def mass_and_bias(k: Sequence[float], q2: float, q3: float, qd1: float, qd2: flo
             -b13 * qd1 * qd1 - hk4c23 * qd2 * qd2 + k[8] * s3)
 
 
-def gravity3(k: Sequence[float], q2: float, q3: float) -> tuple[float, float, float]:
+def gravity3(k: tuple[float, ...], q2: float, q3: float) -> tuple[float, float, float]:
     """N(q), eq 7."""
     return (0.0, k[7] * math.cos(q2) + k[9] * (q2 - HALF_PI), k[8] * math.sin(q3))
 

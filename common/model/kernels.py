@@ -1,6 +1,6 @@
 """The switch between the compiled kernels and their Python references.
 
-``common.model._control`` (computed torque, tracking filter), ``common.model._plant``
+``common.model._control`` (computed torque), ``common.model._plant``
 (the simulator's physics step and hand) and ``common.model._wire`` (the datagram
 decoder of ``common.core.wire``, which lives here only because this is where the
 compiled kernels are switched) are optional C extensions built at install
@@ -28,7 +28,7 @@ def _load(name: str) -> ModuleType | None:
 
 
 control: ModuleType | None = _load("_control")
-"""computed_torque_pd, tracking_step; None when not built or disabled."""
+"""computed_torque_pd; None when not built or disabled."""
 plant: ModuleType | None = _load("_plant")
 """integrate, hand_torque, LAYOUT; None when not built or disabled."""
 wire: ModuleType | None = _load("_wire")

@@ -47,6 +47,26 @@ static inline void omni_gravity(const double *k, double q2, double q3, double *g
     g[2] = k[8] * sin(q3);
 }
 
+/* a tuple of n objects, stolen (NULL if any is NULL, the others released): what
+ * Py_BuildValue makes, without parsing a format string on every call */
+static inline PyObject *omni_tuple(int n, PyObject **items) {
+    PyObject *t = NULL;
+    for (int i = 0; i < n; i++)
+        if (items[i] == NULL) goto fail;
+    t = PyTuple_New(n);
+    if (t == NULL) goto fail;
+    for (int i = 0; i < n; i++) PyTuple_SET_ITEM(t, i, items[i]);
+    return t;
+fail:
+    for (int i = 0; i < n; i++) Py_XDECREF(items[i]);
+    return NULL;
+}
+
+static inline PyObject *omni_tuple3(double a, double b, double c) {
+    PyObject *items[3] = {PyFloat_FromDouble(a), PyFloat_FromDouble(b), PyFloat_FromDouble(c)};
+    return omni_tuple(3, items);
+}
+
 /* three floats from a tuple (the hot path) or any sequence of three */
 static inline int omni_get3(PyObject *seq, double *out) {
     if (PyTuple_Check(seq) && PyTuple_GET_SIZE(seq) == 3) {

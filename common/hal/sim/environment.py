@@ -24,7 +24,7 @@ _plant: Any = kernels.plant  # the module, or None where it was not built
 class Environment(Protocol):
     """Something that pushes on the device's joints."""
 
-    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3: ...
+    def torque(self, t: float, q: list[float], qd: list[float]) -> Vec3: ...
 
     in_contact: bool
     contact_mask: int
@@ -121,7 +121,7 @@ class Obstacles:
         self.contact_mask = 0
         """Bit i set while obstacle i (scenario order) is touched."""
 
-    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+    def torque(self, t: float, q: list[float], qd: list[float]) -> Vec3:
         out = [0.0, 0.0, 0.0]
         mask = 0
         for i, item in enumerate(self.items):
@@ -200,7 +200,7 @@ class Operator:
     def feel(self, tau: Vec3, t: float) -> None:
         """The torque the device applies to the hand at ``t``: a scripted operator ignores it."""
 
-    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+    def torque(self, t: float, q: list[float], qd: list[float]) -> Vec3:
         # The hand is sampled, not continuous: its torque is recomputed once per
         # resample_s (the control period by default) and held in between.  Human
         # neuromuscular bandwidth is below 10 Hz; holding for 0.6 ms changes

@@ -23,9 +23,8 @@ slave's contact a round trip later and keeps pushing that much longer.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
-from typing import Final, Sequence
+from typing import Final
 
 from ...model.dynamics import OmniParameters, gravity3
 from .environment import HandImpedance, Operator
@@ -60,20 +59,39 @@ class ReactiveOperator(Operator):
         self._t_last: float | None = None
         self.state = PUSH
         self._t_resist = 0.0
-        self._felt: deque[tuple[float, Vec3]] = deque()
+        # what the hand felt, oldest first from _felt_head: the queue of the reaction time
+        # (lists and a head index rather than a deque, which compiled code reaches only
+        # through Python calls); compacted every 1024 ticks
+        self._felt_t: list[float] = []
+        self._felt_tau: list[Vec3] = []
+        self._felt_head = 0
         self.perceived: Vec3 = (0.0, 0.0, 0.0)
         self.support: list[float] = [1.0, 1.0, 1.0]  # fraction of its weight share the hand carries
         self.withdrawals: list[float] = []
         self._offset: Vec3 = (0.0, 0.0, 0.0)
         self._t_jump = -math.inf
         self._times = list(self.motion._t)
+        # the script's table as a list, the hand's constants as floats: read every tick
+        self._rows: list[float] = self._table.tolist() if self._table is not None else []
+        self._K1, self._K2, self._K3 = hand.stiffness
+        self._B1, self._B2, self._B3 = hand.damping
+        self._sup = float(hand.gravity_support)
 
     # -- what the hand feels (the device's torque on it), once per control tick ----------
     def feel(self, tau: Vec3, t: float) -> None:
         st = self.settings
-        self._felt.append((t, tau))
-        while self._felt and self._felt[0][0] <= t - st.reaction_s:
-            self.perceived = self._felt.popleft()[1]
+        ft, ftau = self._felt_t, self._felt_tau
+        ft.append(t)
+        ftau.append(tau)
+        head, due = self._felt_head, t - st.reaction_s
+        while head < len(ft) and ft[head] <= due:
+            self.perceived = ftau[head]
+            head += 1
+        if head >= 1024:
+            del ft[:head]
+            del ftau[:head]
+            head = 0
+        self._felt_head = head
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
         self._t_last = t
         level = max(abs(self.perceived[0]), abs(self.perceived[1]), abs(self.perceived[2]))
@@ -119,14 +137,14 @@ class ReactiveOperator(Operator):
         return (q[0], q[1], q[2])
 
     # -- the hand's torque on the device -------------------------------------------------
-    def torque(self, t: float, q: Sequence[float], qd: Sequence[float]) -> Vec3:
+    def torque(self, t: float, q: list[float], qd: list[float]) -> Vec3:
         if 0.0 <= t - self._t_ref < self.resample_s - 1e-12:
             return self._held
         self._t_ref = t
         s = self.s
         i = int(s / self.resample_s + 1e-9)
-        tab = self._table
-        if tab is not None and 0 <= i < self._samples:
+        if 0 <= i < self._samples:
+            tab = self._rows
             j = 6 * i
             r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
             ds = s - i * self.resample_s
@@ -139,7 +157,7 @@ class ReactiveOperator(Operator):
         if w_off > 0.0:
             o = self._offset
             r1, r2, r3 = r1 + w_off * o[0], r2 + w_off * o[1], r3 + w_off * o[2]
-        K1, K2, K3, B1, B2, B3, sup = self._consts[:7]
+        K1, K2, K3, B1, B2, B3, sup = self._K1, self._K2, self._K3, self._B1, self._B2, self._B3, self._sup
         _, g2, g3 = gravity3(self._k, q[1], q[2])
         w = self.support
         self._held = (K1 * (r1 + rd1 * ds - q[0]) + B1 * (rd1 - qd[0]),

@@ -135,7 +135,8 @@ class SimulatedOmni(Device):
         """The environment's clock runs from here (a scenario's time zero)."""
         self.substeps = int(substeps)
         self._hand = environment if isinstance(environment, Operator) else None
-        self._feel = self._hand.feel if self._hand is not None and self._hand.reactive else None
+        # a reactive hand feels what the device applies (a native call: no bound method kept)
+        self._feels = self._hand is not None and self._hand.reactive
         self._compiled = _compiled_params(self)
         self.kernel = "compiled" if self._compiled is not None else "python"
         """Which physics step runs: the C one of common/_plant.c when it was built, else Python."""
@@ -267,8 +268,9 @@ class SimulatedOmni(Device):
         clipped, status = self.saturate(tau)
         self._tau = clipped
         self.applied = clipped
-        if self._feel is not None and now >= self.t_origin:
-            self._feel(clipped, now - self.t_origin)  # the hand feels what the device applies
+        hand = self._hand
+        if self._feels and hand is not None and now >= self.t_origin:
+            hand.feel(clipped, now - self.t_origin)  # the hand feels what the device applies
         return status
 
     def scene(self) -> list[dict]:
