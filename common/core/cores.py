@@ -23,8 +23,10 @@ Vec3 = tuple[float, float, float]
 
 
 def finite3(v: Vec3) -> bool:
-    # a NaN or an infinity anywhere makes the sum non-finite (inf - inf is NaN)
-    return math.isfinite(v[0] + v[1] + v[2])
+    # a NaN or an infinity anywhere makes the sum non-finite (inf - inf is NaN), and x - x
+    # is 0.0 only for a finite x (math.isfinite is a Python call from compiled code)
+    x = v[0] + v[1] + v[2]
+    return x - x == 0.0
 
 
 def command(device, tau: Vec3, now: float) -> bool:

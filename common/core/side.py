@@ -23,9 +23,9 @@ every message through the same encoder and decoder as the wire.
 from __future__ import annotations
 
 import logging
-from math import isfinite
 from typing import Any, Callable, ClassVar, Final
 
+from ..hal.device import Device
 from ..model import compiled
 from .cores import MasterCore, SlaveCore, command
 from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, Rejected, StateReceived
@@ -37,6 +37,12 @@ LOG_EVERY_S: Final = 5.0
 
 ZERO = (0.0, 0.0, 0.0)
 NAN: Final = float("nan")
+
+
+def isfinite(x: float) -> bool:
+    # math.isfinite, reached from compiled code only through a Python call; x - x is 0.0 for
+    # every finite x and NaN for an infinity or a NaN
+    return x - x == 0.0
 NOT_STARTED: Final = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
 
 
@@ -47,14 +53,18 @@ class Side:
     COLUMNS: ClassVar[tuple[str, ...]] = ()
     FORMATS: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, core: MasterCore | SlaveCore, endpoint: Endpoint, device,
+    def __init__(self, core: MasterCore | SlaveCore, endpoint: Endpoint, device: Device,
                  log: logging.Logger | None = None) -> None:
-        self.core: Any = core  # a MasterCore or a SlaveCore: the role's subclass knows which
+        self.core: Any = core  # a MasterCore or a SlaveCore: the role's subclass keeps it typed too
         self.endpoint = endpoint
         self.device = device
         self.log = log or logging.getLogger(f"teleop.{self.role}")
         self.link_ok = False
-        self._last: tuple = ((NAN, NAN, NAN), None, 0.0, False)  # (q, message, now, readable) of the last tick
+        # the last tick, for row(): its reading, message, time and whether the reading was usable
+        self._last_q: tuple[float, float, float] = (NAN, NAN, NAN)
+        self._last_msg: Any = None
+        self._last_now = 0.0
+        self._last_readable = False
         self.link_ups = 0
         self.link_downs = 0
         """Watchdog trips: the peer silent past the timeout (a BYE closes the link, no trip)."""
@@ -77,12 +87,12 @@ class Side:
             elif isinstance(ev, PeerSession):
                 if ev.restarted:
                     self.log.warning("peer restarted (new session %x): tracking resets", ev.session)
-                    self.core.link_lost(now)
+                    self._link_lost(now)
                 else:
                     self.log.info("peer session %x", ev.session)
             elif isinstance(ev, PeerBye):
                 self.log.info("peer said bye: link closed, device to its safe state")
-                self.core.link_lost(now)
+                self._link_lost(now)
             elif isinstance(ev, Rejected) and ev.reason not in BENIGN_REASONS:
                 self._rejected(ev.reason, now)
 
@@ -101,15 +111,25 @@ class Side:
     def _take(self, msg, now: float) -> None:
         raise NotImplementedError
 
+    # the core's per-tick calls, made by the role's subclass on its typed core (a native
+    # call when compiled, where a call on ``self.core`` would go through Python)
+    def _step(self, now: float, q: tuple[float, float, float]) -> tuple[tuple[float, float, float], Any]:
+        raise NotImplementedError
+
+    def _link_lost(self, now: float) -> None:
+        raise NotImplementedError
+
+    def _transitions_made(self) -> int:
+        raise NotImplementedError
+
     # -- the tick ------------------------------------------------------------------------
     def tick(self, now: float) -> list[bytes]:
         ep = self.endpoint
-        core = self.core
         for ev in ep.poll(now):
             if type(ev) is LinkDown:
                 self.link_downs += 1
                 self.log.warning("link down: %s; device to its safe state", ev.reason)
-                core.link_lost(now)
+                self._link_lost(now)
         link_ok = ep.link_ok(now)
         if link_ok is not self.link_ok:
             self._link_changed(link_ok)
@@ -124,19 +144,19 @@ class Side:
         out: list[bytes] = []
         if not isfinite(q[0] + q[1] + q[2]):  # a NaN or an infinity anywhere (inf - inf is NaN)
             dev.write(ZERO, now)
-            self._last = (q, None, now, False)
+            self._last_q, self._last_msg, self._last_now, self._last_readable = q, None, now, False
             msg = None
         else:
             # (link loss reaches the core once: the watchdog's LinkDown above, or a BYE or a
             # restart in receive_datagram; the link is never down while the core holds a peer message)
-            tau, msg = core.step(now, q)
+            tau, msg = self._step(now, q)
             if not isfinite(tau[0] + tau[1] + tau[2]):
                 self._fault(tau, now)
                 tau = self._safe_torque(now)
             command(dev, tau, now)  # the safe torque too non-finite: zero, device disabled
-            if len(core.transitions) > self._logged_transitions:
+            if self._transitions_made() > self._logged_transitions:
                 self._log_transitions()
-            self._last = (q, msg, now, True)
+            self._last_q, self._last_msg, self._last_now, self._last_readable = q, msg, now, True
             if msg is not None and ep.peer_session is not None:  # bound: the peer will accept it
                 out.append(self._encode(msg, now))
         hello = ep.hello_due(now)
@@ -166,8 +186,8 @@ class Side:
 
     def row(self) -> tuple:
         """The trace row of the last tick (``COLUMNS``)."""
-        q, msg, now, readable = self._last
-        return self._row(q, msg, now) if readable else self._row_unreadable(q)
+        q = self._last_q
+        return self._row(q, self._last_msg, self._last_now) if self._last_readable else self._row_unreadable(q)
 
     def _log_transitions(self) -> None:
         tr = self.core.transitions
@@ -218,11 +238,12 @@ class MasterSide(Side):
                "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3", "energy_m")
     FORMATS: ClassVar[tuple[str, ...]] = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",)
 
-    def __init__(self, core: MasterCore, endpoint: Endpoint, device, log: logging.Logger | None = None,
+    def __init__(self, core: MasterCore, endpoint: Endpoint, device: Device, log: logging.Logger | None = None,
                  script_start: str = "link_up") -> None:
         if script_start not in ("link_up", "first_tick"):
             raise ValueError(f"script_start must be link_up or first_tick, got {script_start!r}")
         super().__init__(core, endpoint, device, log)
+        self.mcore = core
         self.script_start = script_start
         self.script_started: float | None = None
         # the simulated operator holds its start pose until its script starts
@@ -234,7 +255,16 @@ class MasterSide(Side):
         return ZERO
 
     def _take(self, msg, now: float) -> None:
-        self.core.on_errors(msg, now)
+        self.mcore.on_errors(msg, now)
+
+    def _step(self, now: float, q: tuple[float, float, float]) -> tuple[tuple[float, float, float], Any]:
+        return self.mcore.step(now, q)
+
+    def _link_lost(self, now: float) -> None:
+        self.mcore.link_lost(now)
+
+    def _transitions_made(self) -> int:
+        return len(self.mcore.transitions)
 
     def _started(self, now: float) -> None:
         if self.script_start == "first_tick":
@@ -251,7 +281,7 @@ class MasterSide(Side):
         return self.endpoint.encode_state(msg, now)
 
     def _row(self, q, state, now: float) -> tuple:
-        core = self.core
+        core = self.mcore
         e = core.e
         applied = self.device.applied
         latest = core.latest
@@ -290,8 +320,21 @@ class SlaveSide(Side):
         self.core.trip("non-finite torque", now)
         return self.core.hold_torque_now()
 
+    def __init__(self, core: SlaveCore, endpoint: Endpoint, device: Device, log: logging.Logger | None = None) -> None:
+        super().__init__(core, endpoint, device, log)
+        self.score = core
+
     def _take(self, msg, now: float) -> None:
-        self.core.on_state(msg, now)
+        self.score.on_state(msg, now)
+
+    def _step(self, now: float, q: tuple[float, float, float]) -> tuple[tuple[float, float, float], Any]:
+        return self.score.step(now, q)
+
+    def _link_lost(self, now: float) -> None:
+        self.score.link_lost(now)
+
+    def _transitions_made(self) -> int:
+        return len(self.score.transitions)
 
     def _started(self, now: float) -> None:
         self.device.start_scenario(now)  # the obstacles' clock
@@ -300,7 +343,7 @@ class SlaveSide(Side):
         return self.endpoint.encode_errors(msg, now)
 
     def _row(self, q, errors, now: float) -> tuple:
-        core = self.core
+        core = self.score
         dev = self.device
         applied = dev.applied
         e = core.e if errors is not None else ZERO
