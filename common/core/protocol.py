@@ -223,10 +223,15 @@ class Endpoint:
             d = decode_sealed(data, self.bounds)  # the CRC, the format, then plausibility
         if isinstance(d, str):
             return [self._reject(d)]
-        mtype, session, echo, seq, t_send, answers = d[:6]
+        # the decoder's types, declared: compiled, the checks below are native comparisons
+        mtype: int = d[0]
+        session: int = d[1]
+        echo: int = d[2]
+        seq: int = d[3]
+        t_send: float = d[4]
+        answers: int = d[5]
         if mtype != HELLO and mtype != BYE and mtype != self.expect:
             return [self._reject("wrong_direction")]
-        payload = d[6:]
         events: list[Event] = []
         bound = echo == self.session  # the sender has heard this very session of ours
         if mtype == BYE:
@@ -250,7 +255,8 @@ class Endpoint:
             return events
         if not bound:
             return [self._reject("unbound")]
-        if payload[-1] != self.scheme:
+        scheme: int = d[-1]
+        if scheme != self.scheme:
             # a peer running another bilateral scheme: nothing it sends can be used here
             return [self._reject("scheme_mismatch")]
         if session != self.peer_session:
@@ -273,15 +279,15 @@ class Endpoint:
         if self.link is not Link.UP:  # (UP stays UP on valid: the table's self-transition)
             self._transition("valid")
             events.append(LinkUp(session))
-        p = payload
+        # the payload starts at d[6] (the message's fields in the decoder's order)
         if mtype == STATE:
-            events.append(_new(StateReceived, (_new(MasterState, (seq, t_send, (p[0], p[1], p[2]), (p[3], p[4], p[5]),
-                                                                  (p[6], p[7], p[8]), (p[9], p[10], p[11]),
-                                                                  (p[12], p[13], p[14]))), now - t_send)))
+            events.append(_new(StateReceived, (_new(MasterState, (seq, t_send, (d[6], d[7], d[8]), (d[9], d[10], d[11]),
+                                                                  (d[12], d[13], d[14]), (d[15], d[16], d[17]),
+                                                                  (d[18], d[19], d[20]))), now - t_send)))
         else:
-            events.append(_new(ErrorsReceived, (_new(SlaveErrors, (seq, t_send, answers, (p[0], p[1], p[2]),
-                                                                   (p[3], p[4], p[5]), (p[6], p[7], p[8]), p[9],
-                                                                   (p[10], p[11], p[12]), (p[13], p[14], p[15]))),
+            events.append(_new(ErrorsReceived, (_new(SlaveErrors, (seq, t_send, answers, (d[6], d[7], d[8]),
+                                                                   (d[9], d[10], d[11]), (d[12], d[13], d[14]), d[15],
+                                                                   (d[16], d[17], d[18]), (d[19], d[20], d[21]))),
                                                 now - t_send)))
         return events
 

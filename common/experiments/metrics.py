@@ -99,9 +99,15 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     contact = trace[:, 19] > 0.5
     out: dict = {"contact_s": round(float(contact.sum() * (t[1] - t[0])) if len(t) > 1 else 0.0, 4)}
     depth_max, force_max = 0.0, 0.0
-    for ob in obstacles:
-        if hasattr(ob, "normal"):
-            tips = np.array([tip_position(*q) for q in qs[:: max(1, len(qs) // 20000)]])
+    # a surface is penetrated only while the slave touches something: the tips are computed at
+    # the contact ticks and their neighbours (the mask is that of the tick's last physics step)
+    near = contact.copy()
+    near[1:] |= contact[:-1]
+    near[:-1] |= contact[1:]
+    sponges = [ob for ob in obstacles if hasattr(ob, "normal")]
+    tips = np.array([tip_position(*q) for q in qs[near].tolist()]) if sponges and near.any() else None
+    for ob in sponges:
+        if tips is not None:
             depth = -((tips - np.asarray(ob.point)) @ np.asarray(ob.normal))
             d = float(max(0.0, depth.max()))
             depth_max = max(depth_max, d)
@@ -146,14 +152,14 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
         out["position_error_rad"][f"joint{j + 1}"] = {
             "free_rms": round(float(np.sqrt((free ** 2).mean())), 6) if free.size else None,
             "contact_rms": round(float(np.sqrt((touch ** 2).mean())), 6) if touch.size else None}
-    g = np.array([gravity3(k, q2, q3) for q2, q3 in qm[:, 1:3].tolist()])  # N̂(θm), the model's one definition
-    feel = tau_h - g
     shift = int(round(back_delay_s / dt))
     env_then = np.concatenate((np.zeros((shift, 3)), env[: len(env) - shift])) if shift else env
     c_then = np.concatenate((np.zeros(shift, bool), contact[: len(contact) - shift])) if shift else contact
     sel = c_then & after
     if sel.sum() > 10:
-        e, f = env_then[sel], feel[sel]
+        # what the operator feels: tau_h beyond N̂(θm), the model's one definition, at the rows used
+        g = np.array([gravity3(k, q2, q3) for q2, q3 in qm[sel, 1:3].tolist()])
+        e, f = env_then[sel], tau_h[sel] - g
         norm = float(np.sqrt((e ** 2).sum(axis=1).mean()))
         misfit = float(np.sqrt(((f - e) ** 2).sum(axis=1).mean()))
         gain = float((f * e).sum() / (e * e).sum()) if (e * e).sum() > 0 else None

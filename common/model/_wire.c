@@ -218,60 +218,52 @@ static PyObject *decode_sealed(PyObject *self, PyObject *const *args, Py_ssize_t
     return decode_parsed(self, b, len, args[1]);
 }
 
-/* -- the encoder ------------------------------------------------------------------- */
-typedef struct { unsigned char *p; Py_ssize_t n, cap; } out_buf;
+/* -- the encoder -------------------------------------------------------------------
+ * Every element takes at most 9 bytes, so a buffer of 9 per element and the array header
+ * holds any body; the writes below need no bounds check of their own. */
+#define ENCODE_MAX_ELEMS 48
 
-static void put(out_buf *o, const unsigned char *b, Py_ssize_t n) {
-    if (o->n + n <= o->cap) memcpy(o->p + o->n, b, (size_t)n);
-    o->n += n;  /* (past cap: counted, reported as an error by the caller) */
+static inline unsigned char *put_be(unsigned char *o, unsigned char tag, uint64_t v, int w) {
+    *o++ = tag;
+    for (int j = w - 1; j >= 0; j--) *o++ = (unsigned char)(v >> (8 * j));
+    return o;
 }
 
-static void put_be(out_buf *o, unsigned char tag, uint64_t v, int w) {
-    unsigned char b[9];
-    b[0] = tag;
-    for (int j = 0; j < w; j++) b[1 + j] = (unsigned char)(v >> (8 * (w - 1 - j)));
-    put(o, b, 1 + w);
-}
-
-static void put_double(out_buf *o, double d) {
+static inline unsigned char *put_double(unsigned char *o, double d) {
     uint64_t raw;
     memcpy(&raw, &d, 8);
-    put_be(o, 0xcb, raw, 8);
+    return put_be(o, 0xcb, raw, 8);
 }
 
-/* an int as msgpack packs it: the shortest form, unsigned forms for non-negative values */
-static int put_int(out_buf *o, PyObject *v) {
+/* an int as msgpack packs it: the shortest form, unsigned forms for non-negative values;
+ * NULL (an exception set) for one outside -2**63..2**64-1 */
+static unsigned char *put_int(unsigned char *o, PyObject *v) {
     int overflow = 0;
     long long x = PyLong_AsLongLongAndOverflow(v, &overflow);
-    if (x == -1 && PyErr_Occurred()) return -1;
+    if (x == -1 && PyErr_Occurred()) return NULL;
     if (overflow > 0) {
         unsigned long long u = PyLong_AsUnsignedLongLong(v);
-        if (u == (unsigned long long)-1 && PyErr_Occurred()) return -1;
-        put_be(o, 0xcf, u, 8);
-        return 0;
+        if (u == (unsigned long long)-1 && PyErr_Occurred()) return NULL;
+        return put_be(o, 0xcf, u, 8);
     }
     if (overflow < 0) {
         PyErr_SetString(PyExc_OverflowError, "int too big to convert");
-        return -1;
+        return NULL;
     }
     if (x >= 0) {
         uint64_t u = (uint64_t)x;
-        if (u < 0x80) { unsigned char b = (unsigned char)u; put(o, &b, 1); }
-        else if (u <= 0xff) put_be(o, 0xcc, u, 1);
-        else if (u <= 0xffff) put_be(o, 0xcd, u, 2);
-        else if (u <= 0xffffffffULL) put_be(o, 0xce, u, 4);
-        else put_be(o, 0xcf, u, 8);
-    } else {
-        if (x >= -32) { unsigned char b = (unsigned char)(int8_t)x; put(o, &b, 1); }
-        else if (x >= -128) put_be(o, 0xd0, (uint64_t)(uint8_t)(int8_t)x, 1);
-        else if (x >= -32768) put_be(o, 0xd1, (uint64_t)(uint16_t)(int16_t)x, 2);
-        else if (x >= -2147483648LL) put_be(o, 0xd2, (uint64_t)(uint32_t)(int32_t)x, 4);
-        else put_be(o, 0xd3, (uint64_t)x, 8);
+        if (u < 0x80) { *o++ = (unsigned char)u; return o; }
+        if (u <= 0xff) return put_be(o, 0xcc, u, 1);
+        if (u <= 0xffff) return put_be(o, 0xcd, u, 2);
+        if (u <= 0xffffffffULL) return put_be(o, 0xce, u, 4);
+        return put_be(o, 0xcf, u, 8);
     }
-    return 0;
+    if (x >= -32) { *o++ = (unsigned char)(int8_t)x; return o; }
+    if (x >= -128) return put_be(o, 0xd0, (uint64_t)(uint8_t)(int8_t)x, 1);
+    if (x >= -32768) return put_be(o, 0xd1, (uint64_t)(uint16_t)(int16_t)x, 2);
+    if (x >= -2147483648LL) return put_be(o, 0xd2, (uint64_t)(uint32_t)(int32_t)x, 4);
+    return put_be(o, 0xd3, (uint64_t)x, 8);
 }
-
-#define ENCODE_MAX 512
 
 static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
@@ -289,47 +281,45 @@ static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
             return NULL;
         }
     }
-    unsigned char buf[ENCODE_MAX];
-    out_buf o = {buf, 0, ENCODE_MAX};
-    if (count <= 15) { unsigned char b = (unsigned char)(0x90 | count); put(&o, &b, 1); }
-    else if (count <= 0xffff) put_be(&o, 0xdc, (uint64_t)count, 2);
-    else { PyErr_SetString(PyExc_ValueError, "encode: too many elements"); return NULL; }
-    PyObject *version = PyLong_FromLong(VERSION);
-    if (!version) return NULL;
-    int bad = put_int(&o, version);
-    Py_DECREF(version);
-    for (int a = 0; a < 4 && !bad; a++) {  /* mtype, session, echo, seq */
-        if (!PyLong_Check(args[a])) { PyErr_SetString(PyExc_TypeError, "encode: header fields are ints"); return NULL; }
-        bad = put_int(&o, args[a]);
+    if (count > ENCODE_MAX_ELEMS) {
+        PyErr_SetString(PyExc_ValueError, "encode: too many elements for a datagram");
+        return NULL;
     }
-    if (bad) return NULL;
+    for (int a = 0; a < 6; a++)
+        if (a != 4 && !PyLong_Check(args[a])) {
+            PyErr_SetString(PyExc_TypeError, "encode: mtype, session, echo, seq and answers are ints");
+            return NULL;
+        }
+    unsigned char buf[3 + 9 * ENCODE_MAX_ELEMS + 4];
+    unsigned char *o = buf;
+    if (count <= 15) *o++ = (unsigned char)(0x90 | count);
+    else o = put_be(o, 0xdc, (uint64_t)count, 2);
+    *o++ = VERSION;  /* a positive fixint */
+    for (int a = 0; a < 4 && o; a++) o = put_int(o, args[a]);  /* mtype, session, echo, seq */
+    if (!o) return NULL;
     double t = PyFloat_AsDouble(args[4]);
     if (t == -1.0 && PyErr_Occurred()) return NULL;
-    put_double(&o, t);
-    if (!PyLong_Check(args[5])) { PyErr_SetString(PyExc_TypeError, "encode: answers is an int"); return NULL; }
-    if (put_int(&o, args[5])) return NULL;
+    o = put_double(o, t);
+    if (!(o = put_int(o, args[5]))) return NULL;
     int seal = PyObject_IsTrue(args[6]);
     if (seal < 0) return NULL;
     for (Py_ssize_t a = 7; a < nargs; a++) {
         PyObject *g = args[a];
         if (PyLong_Check(g)) {
-            if (put_int(&o, g)) return NULL;
+            if (!(o = put_int(o, g))) return NULL;
             continue;
         }
         for (Py_ssize_t j = 0; j < PyTuple_GET_SIZE(g); j++) {
             double d = PyFloat_AsDouble(PyTuple_GET_ITEM(g, j));
             if (d == -1.0 && PyErr_Occurred()) return NULL;
-            put_double(&o, d);
+            o = put_double(o, d);
         }
     }
-    if (o.n + 4 > ENCODE_MAX) { PyErr_SetString(PyExc_ValueError, "encode: datagram too long"); return NULL; }
     if (seal) {
-        uint32_t c = crc32_of(buf, o.n);
-        unsigned char b[4] = {(unsigned char)(c >> 24), (unsigned char)(c >> 16), (unsigned char)(c >> 8),
-                              (unsigned char)c};
-        put(&o, b, 4);
+        uint32_t c = crc32_of(buf, o - buf);
+        o = put_be(o, (unsigned char)(c >> 24), c, 3);
     }
-    return PyBytes_FromStringAndSize((const char *)buf, o.n);
+    return PyBytes_FromStringAndSize((const char *)buf, o - buf);
 }
 
 static PyMethodDef methods[] = {
