@@ -9,6 +9,7 @@ link.
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from .control import Gains, MasterLaw, SlaveLaw, Thresholds, ZERO3
 from ..model.dynamics import PhantomOmni, gravity3
@@ -20,6 +21,11 @@ from .coupling import HISTORY, clip3
 from .schemes import PortObserver, SchemeSettings
 
 Vec3 = tuple[float, float, float]
+
+
+# read every tick: C statics (compiled, SlaveMode.TRACKING is a lookup in the class's dict)
+_TRACKING: Final = SlaveMode.TRACKING
+_TRACKING_CODE: Final = int(SlaveMode.TRACKING)  # as the slave's errors carry it
 
 
 def finite3(v: Vec3) -> bool:
@@ -182,7 +188,7 @@ class SlaveCore:
                                             self.observer.energy(), ZERO3))
         self.limit_reason = None
         self._event("state", now)
-        if self.mode is SlaveMode.TRACKING:
+        if self.mode is _TRACKING:
             if self._paper:
                 out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
                 tau = out.tau
@@ -324,7 +330,7 @@ class MasterCore:
         # none until a joint passes its threshold, so it is not even computed then)
         g = gravity3(self.law.model.params.k, qm[1], qm[2]) if self._gravity_always else ZERO3
         g_part = g
-        if err is None or err.status != SlaveMode.TRACKING:
+        if err is None or err.status != _TRACKING_CODE:
             # no feedback; with gravity_compensation "always" the stylus's weight stays carried
             tau = g_part
             self.e = (-err.e[0], -err.e[1], -err.e[2]) if err is not None else ZERO3

@@ -96,6 +96,8 @@ class Link(enum.Enum):
     CLOSED = "closed"      # the peer said bye
 
 
+_UP: Final = Link.UP  # read on every datagram and tick: a C static, not a lookup in the class
+
 LINK_TRANSITIONS: Final[dict[tuple[Link, str], Link]] = {
     (Link.WAITING, "valid"): Link.UP,
     (Link.UP, "valid"): Link.UP,
@@ -162,11 +164,11 @@ class Endpoint:
         return before, self.link
 
     def link_ok(self, now: float) -> bool:
-        return self.link is Link.UP and self.last_rx is not None and now - self.last_rx <= self.link_timeout
+        return self.link is _UP and self.last_rx is not None and now - self.last_rx <= self.link_timeout
 
     def poll(self, now: float) -> list[Event] | tuple[()]:
         """Timer: the link goes down when nothing valid arrived for ``link_timeout``."""
-        if self.link is Link.UP and self.last_rx is not None and now - self.last_rx > self.link_timeout:
+        if self.link is _UP and self.last_rx is not None and now - self.last_rx > self.link_timeout:
             self._transition("timeout")
             return [LinkDown(f"no valid datagram for {self.link_timeout * 1000:.0f} ms")]
         return ()
@@ -276,7 +278,7 @@ class Endpoint:
             return events
         self.last_rx = now
         self.counters.rx_accepted += 1
-        if self.link is not Link.UP:  # (UP stays UP on valid: the table's self-transition)
+        if self.link is not _UP:  # (UP stays UP on valid: the table's self-transition)
             self._transition("valid")
             events.append(LinkUp(session))
         # the payload starts at d[6] (the message's fields in the decoder's order)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.delay import DelayLine
+from ..core.lockstep import Lockstep
 from ..model import compiled
 from ..core.protocol import Endpoint
 from ..settings.build import build_device, build_side
@@ -54,14 +55,6 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
     return Endpoint(cfg.role, session=MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION,
                     link_timeout_s=net.link_timeout_ms / 1000.0, max_age_s=delay_s + 0.05,
                     hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
-
-
-def _tampered(receive, tamper, way: str):
-    def receive_tampered(data: bytes, now: float) -> None:
-        out = tamper(way, data, now)
-        if out is not None:
-            receive(out, now)
-    return receive_tampered
 
 
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
@@ -113,14 +106,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         bar = terminal_bar(round(n * dt, 3), unit="s", unit_scale=False, desc=f"virtual {scenario.name}", leave=True,
                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated "
                                       "[{elapsed}<{remaining}]")
-    # bound methods hoisted out of the loop: 72 000 ticks of attribute lookups add up
-    m_tick, m_recv, s_tick, s_recv = master.tick, master.receive_datagram, slave.tick, slave.receive_datagram
-    m2s_send, m2s_out, s2m_send, s2m_out = m2s.send, m2s.receive, s2m.send, s2m.receive
-    if tamper is not None:
-        m_recv, s_recv = _tampered(m_recv, tamper, "slave->master"), _tampered(s_recv, tamper, "master->slave")
-    m_true, s_true = mdev.true_position, sdev.true_position
+    lock = Lockstep(master, slave, mdev, sdev, m2s, s2m, dt, tamper)
     mcore, score = master.core, slave.core
-    m_obs, s_obs = mcore.observer.total, score.observer.total
     # the loop makes no reference cycles: its garbage goes by reference counting, and the
     # cyclic collector, run every 2000 allocations or so, would only walk the live objects.
     # Collected once here; on again after the loop.
@@ -128,26 +115,15 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        for i in range(n):
-            t = i * dt
-            for d in s2m_out(t, dt):
-                m_recv(d, t)
-            for d in m_tick(t):
-                m2s_send(d, t)
-            for d in m2s_out(t, dt):
-                s_recv(d, t)
-            for d in s_tick(t):
-                s2m_send(d, t)
-            em, es = mcore.e, score.e
-            ta, th = sdev.applied, mdev.applied
-            mask = sdev.contact_mask
-            rows += pack(t, *m_true(), *s_true(), *em, *es, *ta, *th, mask != 0, mcore.latest is not None, mask,
-                         m_obs(), s_obs(), *sdev.env_torque)
-            if xrows is not None:
-                xrows += xpack(*mcore.last[1], *score.last[1], int(mcore.mode), int(score.mode), slave.link_ok, slave.faults)
+        # in spans of 4096 ticks (the compiled loop's), with the rows handed on after each;
+        # one tick at a time when a probe reads the cores after every tick
+        span = 1 if probe is not None else 4096
+        for i0 in range(0, n, span):
+            i1 = min(n, i0 + span)
+            lock.run(i0, i1, rows, pack, xrows, xpack)
             if probe is not None:
-                probe(t, master, slave)
-            if (i & 4095) == 4095:
+                probe(i0 * dt, master, slave)
+            if (i1 & 4095) == 0 and i1 < n:
                 if on_rows is not None:
                     on_rows(bytes(rows[sent:]))
                     sent = len(rows)

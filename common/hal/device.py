@@ -74,6 +74,13 @@ class Status(enum.IntEnum):
     FAULT = 4           # backend failure: zero torque, device needs deactivate
 
 
+# enum members read on every write, held in C statics (compiled, Status.OK is a lookup in
+# the class's dict each time)
+_STATUS_OK: Final = Status.OK
+_STATUS_SATURATED: Final = Status.SATURATED
+_STATUS_REJECTED: Final = Status.REJECTED
+
+
 class JointReading(NamedTuple):
     t: float
     """Time of the sample on the caller's clock, s."""
@@ -172,15 +179,15 @@ class Device:
         t1, t2, t3 = tau
         l1, l2, l3 = self.torque_limit
         if -l1 <= t1 <= l1 and -l2 <= t2 <= l2 and -l3 <= t3 <= l3:  # the usual case (NaN fails every test)
-            return (t1, t2, t3), Status.OK
+            return (t1, t2, t3), _STATUS_OK
         if not (math.isfinite(t1) and math.isfinite(t2) and math.isfinite(t3)):
-            return (0.0, 0.0, 0.0), Status.REJECTED
+            return (0.0, 0.0, 0.0), _STATUS_REJECTED
         c1 = l1 if t1 > l1 else (-l1 if t1 < -l1 else t1)
         c2 = l2 if t2 > l2 else (-l2 if t2 < -l2 else t2)
         c3 = l3 if t3 > l3 else (-l3 if t3 < -l3 else t3)
         if c1 != t1 or c2 != t2 or c3 != t3:
-            return (c1, c2, c3), Status.SATURATED
-        return (c1, c2, c3), Status.OK
+            return (c1, c2, c3), _STATUS_SATURATED
+        return (c1, c2, c3), _STATUS_OK
 
     def read(self, now: float) -> JointReading:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -38,6 +38,11 @@ Vec3 = tuple[float, float, float]
 _plant: Final[Any] = kernels.plant  # the module, or None where it was not built
 _new: Final = tuple.__new__
 _ZERO = (0.0, 0.0, 0.0)
+# enum members read every tick, held in C statics (compiled, Lifecycle.ACTIVE is a lookup
+# in the class's dict each time)
+_ACTIVE: Final = Lifecycle.ACTIVE
+_OK: Final = Status.OK
+_NOT_ACTIVE: Final = Status.NOT_ACTIVE
 
 
 def _compiled_params(dev: "SimulatedOmni") -> bytes | None:
@@ -246,7 +251,7 @@ class SimulatedOmni(Device):
 
     # -- hot path ----------------------------------------------------------------
     def read(self, now: float) -> JointReading:
-        status = Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE
+        status = _OK if self.state is _ACTIVE else _NOT_ACTIVE
         n = int((now - self.t) / self.h + 1e-6)
         if self._compiled is not None:
             return _new(JointReading, (now, self._integrate_compiled(n), status))
@@ -261,7 +266,7 @@ class SimulatedOmni(Device):
         return _new(JointReading, (now, meas, status))
 
     def write(self, tau: Vec3, now: float) -> Status:
-        if self.state is not Lifecycle.ACTIVE:
+        if self.state is not _ACTIVE:
             self._tau = (0.0, 0.0, 0.0)
             self.applied = self._tau
             return Status.FAULT if self.state is Lifecycle.FAULT else Status.NOT_ACTIVE
