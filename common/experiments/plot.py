@@ -168,7 +168,8 @@ def _draw_joint(path, j: int, tr: dict[str, np.ndarray], t: np.ndarray, contact:
         a.grid(True, alpha=0.3)
     axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
                  va="top", color="0.35")
-    fig.savefig(path, dpi=110, format="png")
+    # zlib level 1: a quarter of the encoding time of the default 6, for files some 15 % larger
+    fig.savefig(path, dpi=110, format="png", pil_kwargs={"compress_level": 1})
     plt.close(fig)
     return path
 

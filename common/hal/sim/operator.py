@@ -66,7 +66,8 @@ class ReactiveOperator(Operator):
         self._felt_tau: list[Vec3] = []
         self._felt_head = 0
         self.perceived: Vec3 = (0.0, 0.0, 0.0)
-        self.support: list[float] = [1.0, 1.0, 1.0]  # fraction of its weight share the hand carries
+        # the fraction of its weight share the hand carries, per joint (floats: updated every tick)
+        self._w1 = self._w2 = self._w3 = 1.0
         self.withdrawals: list[float] = []
         self._offset: Vec3 = (0.0, 0.0, 0.0)
         self._t_jump = -math.inf
@@ -110,10 +111,18 @@ class ReactiveOperator(Operator):
             if level <= st.hold_level:
                 self.state = PUSH
         # the weight: carried by the device where it commands torque (eq 25 includes N̂)
-        a = dt / st.adapt_s if st.adapt_s > 0 else 1.0
-        for i in range(3):
-            target = 0.0 if abs(tau[i]) > 0.0 else 1.0
-            self.support[i] += (target - self.support[i]) * min(1.0, a)
+        a = min(1.0, dt / st.adapt_s if st.adapt_s > 0 else 1.0)
+        w = self._w1
+        self._w1 = w + ((0.0 if abs(tau[0]) > 0.0 else 1.0) - w) * a
+        w = self._w2
+        self._w2 = w + ((0.0 if abs(tau[1]) > 0.0 else 1.0) - w) * a
+        w = self._w3
+        self._w3 = w + ((0.0 if abs(tau[2]) > 0.0 else 1.0) - w) * a
+
+    @property
+    def support(self) -> list[float]:
+        """The fraction of its weight share the hand carries, per joint."""
+        return [self._w1, self._w2, self._w3]
 
     def _withdraw(self, t: float) -> None:
         """Skip the rest of the approach: to the next waypoint after which the plan moves."""
@@ -159,10 +168,9 @@ class ReactiveOperator(Operator):
             r1, r2, r3 = r1 + w_off * o[0], r2 + w_off * o[1], r3 + w_off * o[2]
         K1, K2, K3, B1, B2, B3, sup = self._K1, self._K2, self._K3, self._B1, self._B2, self._B3, self._sup
         _, g2, g3 = gravity3(self._k, q[1], q[2])
-        w = self.support
         self._held = (K1 * (r1 + rd1 * ds - q[0]) + B1 * (rd1 - qd[0]),
-                      K2 * (r2 + rd2 * ds - q[1]) + B2 * (rd2 - qd[1]) + sup * w[1] * g2,
-                      K3 * (r3 + rd3 * ds - q[2]) + B3 * (rd3 - qd[2]) + sup * w[2] * g3)
+                      K2 * (r2 + rd2 * ds - q[1]) + B2 * (rd2 - qd[1]) + sup * self._w2 * g2,
+                      K3 * (r3 + rd3 * ds - q[2]) + B3 * (rd3 - qd[2]) + sup * self._w3 * g3)
         return self._held
 
 

@@ -140,6 +140,7 @@ class SimulatedOmni(Device):
         """The environment's clock runs from here (a scenario's time zero)."""
         self.substeps = int(substeps)
         self._hand = environment if isinstance(environment, Operator) else None
+        self._obstacles = environment if isinstance(environment, Obstacles) else None
         # a reactive hand feels what the device applies (a native call: no bound method kept)
         self._feels = self._hand is not None and self._hand.reactive
         self._compiled = _compiled_params(self)
@@ -177,16 +178,16 @@ class SimulatedOmni(Device):
             self.env_torque = ext
             self.at_stop = out[2] != 0
             return out[6]
-        t, mask, stop, e1, e2, e3, meas = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, _ZERO,
-                                                           self.t, self.quantum)
-        self.t = t
-        self.at_stop = stop != 0
-        env = self.environment
-        if env is not None:
-            self.env_torque = (e1, e2, e3)
-            self.contact_mask = env.contact_mask = mask
-            env.in_contact = mask != 0
-        return meas
+        out = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, _ZERO, self.t, self.quantum)
+        self.t = out[0]
+        self.at_stop = out[2] != 0
+        obstacles = self._obstacles  # (the compiled step runs without an environment or with these)
+        if obstacles is not None:
+            mask: int = out[1]
+            self.env_torque = (out[3], out[4], out[5])
+            self.contact_mask = obstacles.contact_mask = mask
+            obstacles.in_contact = mask != 0
+        return out[6]
 
     def _integrate(self, n: int) -> None:
         # n semi-implicit Euler steps: M and C q' + N from dynamics.mass_and_bias (the
