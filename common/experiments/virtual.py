@@ -1,8 +1,9 @@
 """The virtual runner: both sides in one process, on a simulated link, in virtual time.
 
-It drives the same ``Side`` objects as the daemons (``common.core.side``): every tick,
-the master side's tick, its datagrams into the master->slave delay line, the datagrams
-that line releases into the slave side, the slave side's tick, and the same back.  Every
+It drives the same ``Side`` objects as the daemons (``common.core.side``), through
+``common.core.lockstep`` (the loop, compiled with them): every tick, the master side's
+tick, its datagrams into the master->slave delay line, the datagrams that line releases
+into the slave side, the slave side's tick, and the same back.  Every
 message therefore goes through the endpoints' encoder and decoder, the bytes of the wire
 (about two datagrams a tick).  Deterministic: fixed sessions, a seeded link, time
 ``i / rate``; the same inputs give the same trace byte for byte.

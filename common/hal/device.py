@@ -21,7 +21,7 @@ from __future__ import annotations
 import enum
 import importlib
 import math
-from typing import Any, Callable, Final, NamedTuple
+from typing import Any, Callable, ClassVar, Final, NamedTuple
 
 try:
     from mypy_extensions import mypyc_attr
@@ -95,7 +95,9 @@ class Device:
     hooks; everything else here has a meaning on every backend, so the caller never asks
     a backend what it has."""
 
-    name = "device"
+    # a class attribute proper: compiled code reading ``device.name`` then asks the class,
+    # so an interpreted backend's own name (openhaptics) is what it reads
+    name: ClassVar[str] = "device"
     kernel: str | None = None
     """Which physics step runs (simulated backends: "compiled" or "python"); None on hardware."""
     contact_mask = 0

@@ -31,7 +31,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import ClassVar, Sequence
 
 from . import hdapi
 from .device import Device, DeviceError, JointReading, Lifecycle, Status
@@ -96,7 +96,7 @@ def _servo_module():
 class OpenHapticsOmni(Device):
     """HAL backend for a Phantom Omni through libHD (see module docstring)."""
 
-    name = "openhaptics"
+    name: ClassVar[str] = "openhaptics"
 
     def __init__(self, library: str | None = None, device_name: str | None = None,
                  torque_limit: Sequence[float] = (0.35, 0.35, 0.35), joint_map: JointMap | None = None,

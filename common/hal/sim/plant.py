@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any, Final, Sequence
+from typing import Any, ClassVar, Final, Sequence
 
 from ...model import kernels
 from ...model.dynamics import JointLimits, PhantomOmni, mass_and_bias
@@ -92,7 +92,7 @@ def _compiled_params(dev: "SimulatedOmni") -> bytes | None:
 class SimulatedOmni(Device):
     """HAL backend: a simulated Phantom Omni (see module docstring)."""
 
-    name = "simulated"
+    name: ClassVar[str] = "simulated"
 
     def __init__(self, plant: PhantomOmni | None = None, q0: Sequence[float] = (0.0, 0.3, 0.3),
                  rate_hz: float = 1600.0, substeps: int = 2,
