@@ -38,8 +38,6 @@ static PyObject *computed_torque_pd(PyObject *self, PyObject *const *args, Py_ss
 static PyMethodDef methods[] = {
     {"computed_torque_pd", (PyCFunction)(void (*)(void))computed_torque_pd, METH_FASTCALL,
      "eq 13 with the PD acceleration of eq 16"},
-    {"tracking_step", (PyCFunction)(void (*)(void))tracking_step, METH_FASTCALL,
-     "one correction of the alpha-beta-gamma tracking filter"},
     {NULL, NULL, 0, NULL},
 };
 
