@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -69,6 +70,13 @@ def envelope(t: np.ndarray, y: np.ndarray, points: int = ENVELOPE_POINTS) -> tup
         idx.sort()
     idx = np.concatenate(([0], idx, [n - 1]))  # the first and last samples: the lines span the run
     return t[idx], y[idx]
+
+
+def figure_header(scenario: str, delay_ms_each_way: float, eps_rad) -> dict:
+    """What the figures take from a run's summary (its name, delay and thresholds), as the
+    summary has it (``metrics.summarize``): for a writer that draws before the summary exists."""
+    return {"scenario": scenario, "delay_ms_each_way": delay_ms_each_way,
+            "joints": {f"joint{j + 1}": {"threshold_deg": round(math.degrees(eps_rad[j]), 4)} for j in range(3)}}
 
 
 def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",

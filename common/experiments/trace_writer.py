@@ -11,7 +11,9 @@ leaves the rows it made in the ``.partial`` file, never a ``trace.csv`` that loo
 The bytes are those of ``trace.write_trace`` (the same formats, chunk by chunk).
 
 The pipe carries frames of one type byte and an 8-byte length: ``R`` raw rows (float64,
-``TRACE_COLUMNS`` per row), ``S`` the summary as JSON (the end; figures follow if asked).
+``TRACE_COLUMNS`` per row), ``S`` the figures' header as JSON (the end: the run's name,
+delay and thresholds, sent as soon as the last rows are, so that the figures are drawn while
+the parent computes the summary).
 The writer prints the paths it wrote, one per line, and exits 0; on any failure it prints
 one line to stderr and exits 1.
 """
@@ -31,12 +33,14 @@ HEADER = struct.Struct("<cQ")
 
 
 class TraceWriter:
-    """The parent's end: ``rows(chunk)`` during the run, ``finish(summary)`` after it."""
+    """The parent's end: ``rows(chunk)`` during the run, ``end(header)`` after the last rows
+    (the figures start then), ``finish()`` to wait for the files."""
 
     def __init__(self, out: Path, figures: bool) -> None:
         self.out = out
         self.error: str | None = None
         self.sent = 0  # row chunks handed over
+        self.ended = False  # the S frame sent (end, or finish)
         self.proc = subprocess.Popen([sys.executable, "-m", __name__, str(out)] + (["--figures"] if figures else []),
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
@@ -53,9 +57,17 @@ class TraceWriter:
         self._send(b"R", chunk)
         self.sent += 1
 
-    def finish(self, summary: dict) -> list[Path]:
-        """Wait for the writer; its files, or RuntimeError with its one-line reason."""
-        self._send(b"S", json.dumps(summary).encode())
+    def end(self, header: dict) -> None:
+        """The rows are all sent: the figures can start, while the caller computes its summary.
+        ``header``: what the figures take from a summary (``plot.figure_header``)."""
+        self._send(b"S", json.dumps(header).encode())
+        self.ended = True
+
+    def finish(self, summary: dict | None = None) -> list[Path]:
+        """Wait for the writer; its files, or RuntimeError with its one-line reason.  Without
+        ``end`` before, ``summary`` ends the rows here (the figures take it as their header)."""
+        if not self.ended:
+            self._send(b"S", json.dumps(summary or {}).encode())
         try:
             self.proc.stdin.close()
         except OSError:

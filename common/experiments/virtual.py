@@ -61,14 +61,15 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
                 delay_ms: float | None = None, progress: bool = False, extra: bool = False,
                 jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None, on_rows=None,
-                tamper=None) -> RunResult:
+                tamper=None, on_end=None) -> RunResult:
     """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
     (``RunResult.extra``, ``EXTRA_COLUMNS``).  ``jitter_ms``, ``loss``, ``seed``: the delay
     lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
     ``probe(t, master, slave)``: called after every tick (tests read the cores there).
     ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
     the last call (float64, ``TRACE_COLUMNS`` per row): the CLI's trace writer formats them
-    while the loop goes on (``trace_writer``).
+    while the loop goes on (``trace_writer``).  ``on_end()``: called after the last rows,
+    before the summary is computed (the writer's figures start meanwhile).
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
     ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
     bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
@@ -135,6 +136,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
             gc.enable()
     if on_rows is not None and sent < len(rows):
         on_rows(bytes(rows[sent:]))
+    if on_end is not None:
+        on_end()
     if bar is not None:
         bar.n = round(n * dt, 3)
         bar.refresh()
