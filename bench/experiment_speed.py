@@ -10,8 +10,12 @@ A fixed pure-Python workload (``reference_ms``) says how fast the machine was.  
 over ``--runs`` rounds; JSON out.
 
     .venv/bin/python bench/experiment_speed.py --runs 5
-    git worktree add /tmp/base <commit> && (cd /tmp/base && ../work/.venv/bin/python setup.py build_ext --inplace)
+    .venv/bin/pip install 'mypy>=1.10,<3'     # so that the in-place build below compiles with mypyc too
+    git worktree add /tmp/base <commit> && (cd /tmp/base && /path/to/.venv/bin/python setup.py build_ext --inplace)
     .venv/bin/python bench/experiment_speed.py --runs 5 --baseline /tmp/base
+
+(Without mypy in the environment the baseline builds its C kernels only and runs its loop
+modules from source: its summary's ``loop_modules`` says so, and this script prints it.)
 """
 
 from __future__ import annotations

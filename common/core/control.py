@@ -12,11 +12,10 @@ import math
 import struct
 from dataclasses import dataclass
 from functools import partial
-from typing import Final, NamedTuple, Sequence
+from typing import Final, Sequence
 
 from ..model import compiled, kernels
 from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
-from .messages import new as _new
 
 # the optional compiled kernel (common/model/_control.c): the arithmetic of computed_torque_pd below
 _compiled_ctc: Final = kernels.control.computed_torque_pd if kernels.control is not None else None
@@ -133,15 +132,22 @@ class CTCController:
         return computed_torque(self.model, q, qd, pd_acceleration(self.gains, qdd_ref, e, ed))
 
 
-class SlaveOutput(NamedTuple):
-    tau: Vec3
-    """tau_s commanded to the slave, N*m (eq 24)."""
-    e: Vec3
-    """e_s = theta_m - theta_s, rad (eq 21)."""
-    ed: Vec3
-    """e_s', rad/s (eq 22)."""
-    edd: Vec3
-    """e_s'', rad/s^2 (eq 23)."""
+class SlaveOutput:
+    """What eq 24 gives: a plain class rather than a named tuple, so that compiled (mypyc)
+    its four vectors stay unboxed floats from the law to the core."""
+
+    def __init__(self, tau: Vec3, e: Vec3, ed: Vec3, edd: Vec3) -> None:
+        self.tau = tau
+        """tau_s commanded to the slave, N*m (eq 24)."""
+        self.e = e
+        """e_s = theta_m - theta_s, rad (eq 21)."""
+        self.ed = ed
+        """e_s', rad/s (eq 22)."""
+        self.edd = edd
+        """e_s'', rad/s^2 (eq 23)."""
+
+    def __repr__(self) -> str:
+        return f"SlaveOutput(tau={self.tau}, e={self.e}, ed={self.ed}, edd={self.edd})"
 
 
 class SlaveLaw:
@@ -163,16 +169,22 @@ class SlaveLaw:
             tau = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qs, qsd, qmdd, e, ed)
         else:
             tau = self._torque(qs, qsd, qmdd, e, ed)
-        return _new(SlaveOutput, (tau, e, ed, edd))
+        return SlaveOutput(tau, e, ed, edd)
 
 
-class MasterOutput(NamedTuple):
-    tau: Vec3
-    """tau_h commanded to the master, N*m (eq 25); exactly 0.0 on joints under threshold."""
-    e: Vec3
-    """e_m = theta_s - theta_m = -e_s, rad (eq 18): the error eq 25 thresholds."""
-    active: tuple[bool, bool, bool]
-    """Which joints passed their threshold."""
+class MasterOutput:
+    """What eq 25 gives (a plain class, as ``SlaveOutput``)."""
+
+    def __init__(self, tau: Vec3, e: Vec3, active: tuple[bool, bool, bool]) -> None:
+        self.tau = tau
+        """tau_h commanded to the master, N*m (eq 25); exactly 0.0 on joints under threshold."""
+        self.e = e
+        """e_m = theta_s - theta_m = -e_s, rad (eq 18): the error eq 25 thresholds."""
+        self.active = active
+        """Which joints passed their threshold."""
+
+    def __repr__(self) -> str:
+        return f"MasterOutput(tau={self.tau}, e={self.e}, active={self.active})"
 
 
 class MasterLaw:
@@ -219,8 +231,8 @@ class MasterLaw:
         active = (abs(em[0]) >= eps[0], abs(em[1]) >= eps[1], abs(em[2]) >= eps[2])
         if not (active[0] or active[1] or active[2]):
             if self._always_n:
-                return _new(MasterOutput, (gravity3(self._k, qm[1], qm[2]), em, active))
-            return _new(MasterOutput, (ZERO3, em, active))
+                return MasterOutput(gravity3(self._k, qm[1], qm[2]), em, active)
+            return MasterOutput(ZERO3, em, active)
         emd = (-esd[0], -esd[1], -esd[2])
         if self._reconstruct:
             qsdd = (qmdd_answered[0] - esdd[0], qmdd_answered[1] - esdd[1], qmdd_answered[2] - esdd[2])
@@ -238,4 +250,4 @@ class MasterLaw:
             tau = (full[0] if active[0] else 0.0,
                    full[1] if active[1] else 0.0,
                    full[2] if active[2] else 0.0)
-        return _new(MasterOutput, (tau, em, active))
+        return MasterOutput(tau, em, active)

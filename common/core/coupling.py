@@ -13,7 +13,6 @@ from typing import Final
 from ..model.dynamics import gravity3, mass_and_bias
 from .control import SlaveOutput
 from .messages import MasterState, SlaveErrors
-from .messages import new as _new
 from .schemes import limit_wave, wave_alpha
 
 Vec3 = tuple[float, float, float]
@@ -35,9 +34,9 @@ def clip3(tau: Vec3, limit: Vec3 | None) -> Vec3:
 def slave_errors_against(m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3, tau: Vec3) -> SlaveOutput:
     """The errors sent back are always against the master's state (eqs 21-23), whatever
     the slave tracks: the master reconstructs theta_s from them."""
-    return _new(SlaveOutput, (tau, (m.q[0] - qs[0], m.q[1] - qs[1], m.q[2] - qs[2]),
-                              (m.qd[0] - qsd[0], m.qd[1] - qsd[1], m.qd[2] - qsd[2]),
-                              (m.qdd[0] - qsdd[0], m.qdd[1] - qsdd[1], m.qdd[2] - qsdd[2])))
+    return SlaveOutput(tau, (m.q[0] - qs[0], m.q[1] - qs[1], m.q[2] - qs[2]),
+                       (m.qd[0] - qsd[0], m.qd[1] - qsd[1], m.qd[2] - qsd[2]),
+                       (m.qdd[0] - qsdd[0], m.qdd[1] - qsdd[1], m.qdd[2] - qsdd[2]))
 
 
 def slave_tdpa(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):

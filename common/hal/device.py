@@ -21,7 +21,7 @@ from __future__ import annotations
 import enum
 import importlib
 import math
-from typing import Any, Callable, ClassVar, Final, NamedTuple
+from typing import Any, Callable, ClassVar, Final
 
 try:
     from mypy_extensions import mypyc_attr
@@ -81,12 +81,19 @@ _STATUS_SATURATED: Final = Status.SATURATED
 _STATUS_REJECTED: Final = Status.REJECTED
 
 
-class JointReading(NamedTuple):
-    t: float
-    """Time of the sample on the caller's clock, s."""
-    q: Vec3
-    """Joint angles, rad."""
-    status: Status
+class JointReading:
+    """One sample of the joints (a plain class rather than a named tuple: compiled, its
+    angles stay unboxed floats from the backend to the core)."""
+
+    def __init__(self, t: float, q: Vec3, status: Status) -> None:
+        self.t = t
+        """Time of the sample on the caller's clock, s."""
+        self.q = q
+        """Joint angles, rad."""
+        self.status = status
+
+    def __repr__(self) -> str:
+        return f"JointReading(t={self.t}, q={self.q}, status={self.status!r})"
 
 
 @mypyc_attr(allow_interpreted_subclasses=True)  # the backends outside the compiled group subclass it

@@ -36,7 +36,6 @@ from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
 _plant: Final[Any] = kernels.plant  # the module, or None where it was not built
-_new: Final = tuple.__new__
 _ZERO = (0.0, 0.0, 0.0)
 # enum members read every tick, held in C statics (compiled, Lifecycle.ACTIVE is a lookup
 # in the class's dict each time)
@@ -255,7 +254,7 @@ class SimulatedOmni(Device):
         status = _OK if self.state is _ACTIVE else _NOT_ACTIVE
         n = int((now - self.t) / self.h + 1e-6)
         if self._compiled is not None:
-            return _new(JointReading, (now, self._integrate_compiled(n), status))
+            return JointReading(now, self._integrate_compiled(n), status)
         if n > 0:
             self._integrate(n)
         qz = self.quantum
@@ -264,7 +263,7 @@ class SimulatedOmni(Device):
             meas = (round(q[0] / qz) * qz, round(q[1] / qz) * qz, round(q[2] / qz) * qz)
         else:
             meas = (q[0], q[1], q[2])
-        return _new(JointReading, (now, meas, status))
+        return JointReading(now, meas, status)
 
     def write(self, tau: Vec3, now: float) -> Status:
         if self.state is not _ACTIVE:
