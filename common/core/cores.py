@@ -14,7 +14,7 @@ from typing import Final
 from .control import Gains, MasterLaw, SlaveLaw, Thresholds, ZERO3
 from ..model.dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
-from .messages import MasterState, SlaveErrors, new as _new
+from .messages import MasterState, SlaveErrors
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
 from . import coupling
 from .coupling import HISTORY, clip3
@@ -184,8 +184,8 @@ class SlaveCore:
             self.e = out.e
             self.seq += 1
             self._r = None
-            return hold, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
-                                            self.observer.energy(), ZERO3))
+            return hold, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
+                                            self.observer.energy(), ZERO3)
         self.limit_reason = None
         self._event("state", now)
         if self.mode is _TRACKING:
@@ -209,8 +209,8 @@ class SlaveCore:
         self._tau = tau
         self.e = out.e
         self.seq += 1
-        return tau, _new(SlaveErrors, (self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
-                                        self.observer.energy(), self._v_out))
+        return tau, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
+                                        self.observer.energy(), self._v_out)
 
     def _resume(self, now: float, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
         """Walk a reference from the slave's pose to the master's; blend the torque in.
@@ -381,4 +381,4 @@ class MasterCore:
         if not paper:  # tdpa and wave reconstruct the slave's position from these
             self._q_hist[h] = qm
             self._qd_hist[h] = qmd
-        return tau, _new(MasterState, (self.seq, now, qm, qmd, qmdd, self.observer.energy(), wave))
+        return tau, MasterState(self.seq, now, qm, qmd, qmdd, self.observer.energy(), wave)

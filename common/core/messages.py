@@ -1,59 +1,87 @@
 """Messages exchanged by the master and slave cores (SI units).
 
-Immutable named tuples rather than frozen dataclasses: one of each is built
-every tick, and a frozen dataclass costs several times more to construct.
+Plain classes whose fields are set once, at construction, and never changed: compiled with
+the loop's modules (mypyc), their vectors are stored as unboxed floats, so a core builds a
+message and reads one without a Python object per vector.  (Named tuples were the choice
+of the interpreted code: there, they cost least to build.)  Two messages are equal when
+every field is.
 """
 
 from __future__ import annotations
 
-from typing import Final, NamedTuple
+from typing import Final
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
-# Named tuples built on the hot path go through ``new`` (tuple.__new__, what namedtuple's
-# _make does): the generated __new__ is a Python-level call and costs twice as much.
+# tuple.__new__, what namedtuple's _make does: for the named tuples still built on a hot path
+# (the protocol's events), whose generated __new__ is a Python-level call
 new: Final = tuple.__new__
 
 
-class MasterState(NamedTuple):
+class MasterState:
     """Master -> slave: the operator-side robot's state (Section 4)."""
 
-    seq: int
-    """Sequence number of this state, increasing by one per master tick."""
-    t_send: float
-    """Master's clock when sent, s."""
-    q: Vec3
-    """theta_m, rad."""
-    qd: Vec3
-    """theta_m', rad/s (estimated)."""
-    qdd: Vec3
-    """theta_m'', rad/s^2 (estimated)."""
-    energy: Vec3 = ZERO3
-    """E_in of the master port per joint, J: the energy the master has put into the
-    channel so far (every scheme; common.core.schemes)."""
-    wave: Vec3 = ZERO3
-    """The wave variable u_m per joint, sqrt(W) (scheme wave only; else zero)."""
+    def __init__(self, seq: int, t_send: float, q: Vec3, qd: Vec3, qdd: Vec3, energy: Vec3 = ZERO3,
+                 wave: Vec3 = ZERO3) -> None:
+        self.seq = seq
+        """Sequence number of this state, increasing by one per master tick."""
+        self.t_send = t_send
+        """Master's clock when sent, s."""
+        self.q = q
+        """theta_m, rad."""
+        self.qd = qd
+        """theta_m', rad/s (estimated)."""
+        self.qdd = qdd
+        """theta_m'', rad/s^2 (estimated)."""
+        self.energy = energy
+        """E_in of the master port per joint, J: the energy the master has put into the
+        channel so far (every scheme; common.core.schemes)."""
+        self.wave = wave
+        """The wave variable u_m per joint, sqrt(W) (scheme wave only; else zero)."""
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MasterState):
+            return NotImplemented
+        return (self.seq == other.seq and self.t_send == other.t_send and self.q == other.q and self.qd == other.qd
+                and self.qdd == other.qdd and self.energy == other.energy and self.wave == other.wave)
+
+    def __repr__(self) -> str:
+        return (f"MasterState(seq={self.seq}, t_send={self.t_send}, q={self.q}, qd={self.qd}, qdd={self.qdd}, "
+                f"energy={self.energy}, wave={self.wave})")
 
 
-class SlaveErrors(NamedTuple):
+class SlaveErrors:
     """Slave -> master: the slave's errors e_s = theta_m - theta_s and derivatives (eqs 21-23)."""
 
-    seq: int
-    """Sequence number of this message (slave's own counter)."""
-    t_send: float
-    """Slave's clock when sent, s."""
-    answers: int
-    """seq of the MasterState these errors were computed from."""
-    e: Vec3
-    """e_s, rad."""
-    ed: Vec3
-    """e_s', rad/s."""
-    edd: Vec3
-    """e_s'', rad/s^2."""
-    status: int = 0
-    """Slave status code (0 = tracking; see common.teleop.SlaveMode)."""
-    energy: Vec3 = ZERO3
-    """E_in of the slave port per joint, J (every scheme)."""
-    wave: Vec3 = ZERO3
-    """The wave variable v_s per joint (scheme wave only; else zero)."""
+    def __init__(self, seq: int, t_send: float, answers: int, e: Vec3, ed: Vec3, edd: Vec3, status: int = 0,
+                 energy: Vec3 = ZERO3, wave: Vec3 = ZERO3) -> None:
+        self.seq = seq
+        """Sequence number of this message (slave's own counter)."""
+        self.t_send = t_send
+        """Slave's clock when sent, s."""
+        self.answers = answers
+        """seq of the MasterState these errors were computed from."""
+        self.e = e
+        """e_s, rad."""
+        self.ed = ed
+        """e_s', rad/s."""
+        self.edd = edd
+        """e_s'', rad/s^2."""
+        self.status = status
+        """Slave status code (0 = tracking; see common.core.safety.SlaveMode)."""
+        self.energy = energy
+        """E_in of the slave port per joint, J (every scheme)."""
+        self.wave = wave
+        """The wave variable v_s per joint (scheme wave only; else zero)."""
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SlaveErrors):
+            return NotImplemented
+        return (self.seq == other.seq and self.t_send == other.t_send and self.answers == other.answers
+                and self.e == other.e and self.ed == other.ed and self.edd == other.edd
+                and self.status == other.status and self.energy == other.energy and self.wave == other.wave)
+
+    def __repr__(self) -> str:
+        return (f"SlaveErrors(seq={self.seq}, t_send={self.t_send}, answers={self.answers}, e={self.e}, "
+                f"ed={self.ed}, edd={self.edd}, status={self.status}, energy={self.energy}, wave={self.wave})")

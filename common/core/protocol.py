@@ -283,14 +283,13 @@ class Endpoint:
             events.append(LinkUp(session))
         # the payload starts at d[6] (the message's fields in the decoder's order)
         if mtype == STATE:
-            events.append(_new(StateReceived, (_new(MasterState, (seq, t_send, (d[6], d[7], d[8]), (d[9], d[10], d[11]),
-                                                                  (d[12], d[13], d[14]), (d[15], d[16], d[17]),
-                                                                  (d[18], d[19], d[20]))), now - t_send)))
+            state = MasterState(seq, t_send, (d[6], d[7], d[8]), (d[9], d[10], d[11]), (d[12], d[13], d[14]),
+                                (d[15], d[16], d[17]), (d[18], d[19], d[20]))
+            events.append(_new(StateReceived, (state, now - t_send)))
         else:
-            events.append(_new(ErrorsReceived, (_new(SlaveErrors, (seq, t_send, answers, (d[6], d[7], d[8]),
-                                                                   (d[9], d[10], d[11]), (d[12], d[13], d[14]), d[15],
-                                                                   (d[16], d[17], d[18]), (d[19], d[20], d[21]))),
-                                                now - t_send)))
+            errors = SlaveErrors(seq, t_send, answers, (d[6], d[7], d[8]), (d[9], d[10], d[11]),
+                                 (d[12], d[13], d[14]), d[15], (d[16], d[17], d[18]), (d[19], d[20], d[21]))
+            events.append(_new(ErrorsReceived, (errors, now - t_send)))
         return events
 
     def _new_peer_session(self, session: int, now: float) -> PeerSession:
