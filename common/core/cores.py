@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
+from ..hal.device import Device
 from .control import Gains, MasterLaw, SlaveLaw, Thresholds, ZERO3
 from ..model.dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
@@ -35,7 +36,7 @@ def finite3(v: Vec3) -> bool:
     return x - x == 0.0
 
 
-def command(device, tau: Vec3, now: float) -> bool:
+def command(device: Device, tau: Vec3, now: float) -> bool:
     """Write ``tau`` to ``device``; a non-finite torque never reaches it.
 
     Such a torque is replaced by zero and the device is disabled (the loop's answer to
@@ -44,7 +45,7 @@ def command(device, tau: Vec3, now: float) -> bool:
     if finite3(tau):
         device.write(tau, now)
         return True
-    device.write(ZERO3, now)
+    device.write((0.0, 0.0, 0.0), now)
     if device.enabled:
         device.deactivate()
     return False

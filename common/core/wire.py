@@ -31,7 +31,10 @@ import msgpack
 from ..model import kernels
 
 VERSION: Final = 3
-HELLO, STATE, ERRORS, BYE = 1, 2, 3, 4
+HELLO: Final = 1
+STATE: Final = 2
+ERRORS: Final = 3
+BYE: Final = 4
 HEADER: Final = 7                     # version, type, session, peer_session, seq, t_send, answers
 # STATE:  q[3] qd[3] qdd[3] energy[3] wave[3] (float64) scheme (int)
 # ERRORS: e[3] ed[3] edd[3] (float64) status (int) energy[3] wave[3] (float64) scheme (int)

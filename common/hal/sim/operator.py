@@ -42,7 +42,9 @@ class ReactiveSettings:
     adapt_s: float = 0.4           # s: time constant of the weight support's adaptation
 
 
-PUSH, HOLD, WITHDRAWN = "push", "hold", "withdrawn"
+PUSH: Final = "push"
+HOLD: Final = "hold"
+WITHDRAWN: Final = "withdrawn"
 BLEND_S: Final = 0.6  # s over which a withdrawal's start joins the plan's way out
 
 
@@ -95,7 +97,14 @@ class ReactiveOperator(Operator):
         self._felt_head = head
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
         self._t_last = t
-        level = max(abs(self.perceived[0]), abs(self.perceived[1]), abs(self.perceived[2]))
+        # max() of the three, as max() compares (item > maximum so far), without a Python call
+        level = abs(self.perceived[0])
+        p = abs(self.perceived[1])
+        if p > level:
+            level = p
+        p = abs(self.perceived[2])
+        if p > level:
+            level = p
         if self.state == PUSH:
             if level > st.hold_level:
                 self.state, self._t_resist = HOLD, t

@@ -36,7 +36,7 @@ from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
 _plant: Final[Any] = kernels.plant  # the module, or None where it was not built
-_ZERO = (0.0, 0.0, 0.0)
+_ZERO: Final = (0.0, 0.0, 0.0)
 # enum members read every tick, held in C statics (compiled, Lifecycle.ACTIVE is a lookup
 # in the class's dict each time)
 _ACTIVE: Final = Lifecycle.ACTIVE
