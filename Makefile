@@ -18,6 +18,9 @@ COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/mode
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	@# the optional C extensions built in place before: gone first, so that one that no longer
+	@# builds cannot hide behind its old library (the check below then names it)
+	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/hal/_hdservo.*.so
 	$(PY) -m pip install --quiet -e '.[test,sweep]'
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
