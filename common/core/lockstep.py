@@ -40,27 +40,24 @@ class Lockstep:
 
     def step(self, t: float) -> None:
         """One tick of both sides at ``t``."""
-        period = self.period
-        master, slave = self.master, self.slave
-        tamper = self.tamper
-        for d in self.s2m.receive(t, period):
-            if tamper is not None:
-                d = tamper("slave->master", d, t)
-                if d is None:
-                    continue
-            master.receive_datagram(d, t)
+        self._deliver(self.s2m, "slave->master", self.master, t)
         m2s = self.m2s
-        for d in master.tick(t):
+        for d in self.master.tick(t):
             m2s.send(d, t)
-        for d in m2s.receive(t, period):
+        self._deliver(m2s, "master->slave", self.slave, t)
+        s2m = self.s2m
+        for d in self.slave.tick(t):
+            s2m.send(d, t)
+
+    def _deliver(self, line: DelayLine, way: str, side: MasterSide | SlaveSide, t: float) -> None:
+        """What ``line`` releases at ``t`` into ``side``, through the tamper when there is one."""
+        tamper = self.tamper
+        for d in line.receive(t, self.period):
             if tamper is not None:
-                d = tamper("master->slave", d, t)
+                d = tamper(way, d, t)
                 if d is None:
                     continue
-            slave.receive_datagram(d, t)
-        s2m = self.s2m
-        for d in slave.tick(t):
-            s2m.send(d, t)
+            side.receive_datagram(d, t)
 
     def run(self, start: int, stop: int, rows: bytearray, pack: Callable[..., bytes],
             extra: bytearray | None = None, xpack: Callable[..., bytes] | None = None) -> None:

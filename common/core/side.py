@@ -27,7 +27,7 @@ from typing import Any, Callable, ClassVar, Final
 
 from ..hal.device import Device
 from ..model import compiled
-from .cores import MasterCore, SlaveCore, command
+from .cores import MasterCore, SlaveCore, command, finite3
 from .protocol import Endpoint, ErrorsReceived, LinkDown, PeerBye, PeerSession, Rejected, StateReceived
 
 # refusals that say the peer (or the network) sent something wrong: a WARNING, rate-limited.
@@ -38,11 +38,6 @@ LOG_EVERY_S: Final = 5.0
 ZERO = (0.0, 0.0, 0.0)
 NAN: Final = float("nan")
 
-
-def isfinite(x: float) -> bool:
-    # math.isfinite, reached from compiled code only through a Python call; x - x is 0.0 for
-    # every finite x and NaN for an infinity or a NaN
-    return x - x == 0.0
 NOT_STARTED: Final = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
 
 
@@ -142,7 +137,7 @@ class Side:
             self._link_first_up(now)
         q = dev.read(now).q
         out: list[bytes] = []
-        if not isfinite(q[0] + q[1] + q[2]):  # a NaN or an infinity anywhere (inf - inf is NaN)
+        if not finite3(q):  # a NaN or an infinity anywhere
             dev.write(ZERO, now)
             self._last_q, self._last_msg, self._last_now, self._last_readable = q, None, now, False
             msg = None
@@ -150,7 +145,7 @@ class Side:
             # (link loss reaches the core once: the watchdog's LinkDown above, or a BYE or a
             # restart in receive_datagram; the link is never down while the core holds a peer message)
             tau, msg = self._step(now, q)
-            if not isfinite(tau[0] + tau[1] + tau[2]):
+            if not finite3(tau):
                 self._fault(tau, now)
                 tau = self._safe_torque(now)
             command(dev, tau, now)  # the safe torque too non-finite: zero, device disabled

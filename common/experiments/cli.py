@@ -22,7 +22,6 @@ from ..settings.scenario import MAX_DELAY_MS, load_scenario
 from ..core.schemes import SCHEMES
 from ..settings.side import load_side_config
 from .trace import write_summary
-from .plot import figure_header
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -79,11 +78,9 @@ def main(argv: list[str] | None = None) -> int:
         # trace.csv and the figures are made by a process of their own while the loop runs
         writer = TraceWriter(out, figures=not args.no_figures)
         try:
-            delay_s = (scenario.delay_ms if args.delay_ms is None else args.delay_ms) / 1000.0
-            header = figure_header(scenario.name, delay_s * 1000.0, mcfg.thresholds.eps)
             res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty(),
                               extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows,
-                              on_end=lambda: writer.end(header))
+                              on_end=writer.end)
         except BaseException:
             writer.abort()
             raise

@@ -34,6 +34,7 @@ from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
 from .metrics import contact_quality, scheme_metrics, summarize
+from .plot import figure_header
 from .trace import TRACE_COLUMNS
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
@@ -68,8 +69,9 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     ``probe(t, master, slave)``: called after every tick (tests read the cores there).
     ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
     the last call (float64, ``TRACE_COLUMNS`` per row): the CLI's trace writer formats them
-    while the loop goes on (``trace_writer``).  ``on_end()``: called after the last rows,
-    before the summary is computed (the writer's figures start meanwhile).
+    while the loop goes on (``trace_writer``).  ``on_end(header)``: called after the last rows,
+    before the summary is computed, with what the figures take from it
+    (``plot.figure_header``): the writer's figures start meanwhile.
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
     ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
     bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
@@ -137,7 +139,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     if on_rows is not None and sent < len(rows):
         on_rows(bytes(rows[sent:]))
     if on_end is not None:
-        on_end()
+        on_end(figure_header(scenario.name, delay_s * 1000.0, master_cfg.thresholds.eps))
     if bar is not None:
         bar.n = round(n * dt, 3)
         bar.refresh()

@@ -140,8 +140,8 @@ class SimulatedOmni(Device):
         self.substeps = int(substeps)
         self._hand = environment if isinstance(environment, Operator) else None
         self._obstacles = environment if isinstance(environment, Obstacles) else None
-        # a reactive hand feels what the device applies (a native call: no bound method kept)
-        self._feels = self._hand is not None and self._hand.reactive
+        # the hand that feels what the device applies, if it does (a native call: no bound method kept)
+        self._feeling_hand = self._hand if self._hand is not None and self._hand.reactive else None
         self._compiled = _compiled_params(self)
         self.kernel = "compiled" if self._compiled is not None else "python"
         """Which physics step runs: the C one of common/_plant.c when it was built, else Python."""
@@ -273,8 +273,8 @@ class SimulatedOmni(Device):
         clipped, status = self.saturate(tau)
         self._tau = clipped
         self.applied = clipped
-        hand = self._hand
-        if self._feels and hand is not None and now >= self.t_origin:
+        hand = self._feeling_hand
+        if hand is not None and now >= self.t_origin:
             hand.feel(clipped, now - self.t_origin)  # the hand feels what the device applies
         return status
 
