@@ -13,7 +13,7 @@ COPY common ./common
 COPY master ./master
 COPY slave ./slave
 RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels . \
-    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_control', 'model/_plant', 'model/_wire', 'common/_native__mypyc', 'model/_compiled.json')) else 'compiled kernels or loop modules missing from the wheel')"
+    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_control', 'model/_plant', 'model/_wire', 'model/_tracefmt', 'common/_native__mypyc', 'model/_compiled.json')) else 'compiled kernels or loop modules missing from the wheel')"
 
 FROM python:3.11-slim
 WORKDIR /app

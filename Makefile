@@ -15,12 +15,12 @@ STAMP := $(VENV)/.installed
 # rebuilds them; until then they run from their source, with a warning
 COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/hal/device.py common/model/compiled.py
 
-$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
+$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	@# the optional C extensions built in place before: gone first, so that one that no longer
 	@# builds cannot hide behind its old library (the check below then names it)
-	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/hal/_hdservo.*.so
+	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/model/_tracefmt.*.so common/hal/_hdservo.*.so
 	$(PY) -m pip install --quiet -e '.[test,sweep]'
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
@@ -66,6 +66,7 @@ compose:
 bench: $(STAMP)
 	$(PY) bench/virtual_speed.py
 	$(PY) bench/experiment_speed.py --runs 5
+	$(PY) bench/trace_format.py
 	$(PY) bench/sweep_throughput.py
 	$(PY) bench/estimator_noise.py
 	$(PY) bench/timer_floor.py --mode timerfd

@@ -1,6 +1,7 @@
 # The compiled kernels are optional: without a C compiler the package still installs and
 # the same code runs in Python.  common/model/_plant.c is the simulator's physics step,
-# common/model/_wire.c the datagram decoder,
+# common/model/_wire.c the datagram decoder and encoder,
+# common/model/_tracefmt.c the trace's CSV formatting (the bytes of np.savetxt),
 # common/model/_control.c the control core's computed torque and tracking filter (these two take
 # the model's formulas from common/model/omni.h), and tests hold each equal to its Python
 # reference; common/hal/_hdservo.c is the OpenHaptics servo callback.  -ffp-contract=off: no fused multiply-add where Python rounds twice.
@@ -61,6 +62,7 @@ setup(ext_modules=mypyc_extensions() + [
     Extension("common.model._control", sources=["common/model/_control.c"], depends=HEADERS,
               include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
     Extension("common.model._wire", sources=["common/model/_wire.c"], optional=True, extra_compile_args=FLAGS),
+    Extension("common.model._tracefmt", sources=["common/model/_tracefmt.c"], optional=True, extra_compile_args=FLAGS),
     # The OpenHaptics servo callback: optional for the package, required by the openhaptics
     # backend, which names it when it is missing.
     Extension("common.hal._hdservo", sources=["common/hal/_hdservo.c"], optional=True,

@@ -30,6 +30,8 @@ RUNS = [
     ("estimator_noise.py", [], ["finite_difference"]),
     ("interruptions.py", ["--seconds", "0.2"], ["cpus"]),
     ("sweep_throughput.py", ["1"], ["local", "dask"]),
+    ("trace_format.py", ["--scenario", "tests/scenarios/contact_short.yaml", "--repeat", "2"],
+     ["c_ms_median", "savetxt_ms_median", "identical"]),
     ("experiment_speed.py", ["--runs", "1", "--scenario", "tests/scenarios/contact_short.yaml"],
      ["figures_build", "no_figures_build", "figures_source", "no_figures_source"]),
     # this very checkout as the baseline: the pairing runs, whatever code it points at

@@ -107,3 +107,27 @@ def test_add_row_writes_what_add_writes(tmp_path):
     a.close()
     b.close()
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
+@pytest.mark.parametrize("poison", [None, math.nan, math.inf], ids=["finite", "nan-in-int", "inf-in-int"])
+def test_the_daemons_rows_are_formatted_as_fmt_percent_row_by_either_path(poison):
+    # the C formatter where it is built, row by row where it is not or where an integer column
+    # holds what "%d" refuses (that row then as repr): the same text either way
+    import struct
+
+    from common.model import kernels
+    from common.runtime import recorder
+    rows = [(i / 1600.0, math.sin(i) * 10.0 ** (i % 13 - 6), i - 500, i % 2) for i in range(3000)]
+    if poison is not None:
+        rows[1234] = (rows[1234][0], 1.0, poison, 0)
+    fmt = ",".join(FORMATS) + "\n"
+    row = struct.Struct("=4d")
+    data = b"".join(row.pack(*r) for r in rows)
+    want = "".join(",".join(repr(float(v)) for v in r) + "\n" if not all(map(math.isfinite, r[2:])) else fmt % r
+                   for r in rows)
+    assert recorder.format_rows(fmt, row, data) == want
+    saved, kernels.tracefmt = kernels.tracefmt, None
+    try:
+        assert recorder.format_rows(fmt, row, data) == want
+    finally:
+        kernels.tracefmt = saved

@@ -151,3 +151,83 @@ def test_teleop_plot_on_a_bad_trace_is_one_line_and_exit_2(tmp_path, text, says)
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and says in lines[0] and "trace.csv" in lines[0], r.stderr
+
+
+def test_the_rows_go_by_shared_memory_and_a_writer_that_stands_still_never_holds_up_the_loop(tmp_path):
+    # a chunk of rows is 0.9 MB and a pipe holds 64 KiB: rows sent on the pipe made the loop
+    # wait for the writer.  Here the writer is stopped outright while 14 MB of rows are handed
+    # over; with the rows on the pipe the first call would never return until it went on.
+    import threading
+
+    from common.experiments.trace import TRACE_COLUMNS, format_rows_reference
+    from common.experiments.trace_writer import TraceWriter
+    rng = np.random.default_rng(11)
+    chunks = [rng.normal(size=(16384, len(TRACE_COLUMNS))) for _ in range(4)]
+    for c in chunks:
+        c[:, 19:22] = rng.integers(0, 3, (len(c), 3))  # the integer columns
+    out = tmp_path / "run"
+    out.mkdir()
+    w = TraceWriter(out, figures=False)
+    os.kill(w.proc.pid, signal.SIGSTOP)
+    handed = threading.Event()
+    try:
+        w.begin({"scenario": "still"})
+
+        def hand_over():
+            for c in chunks:
+                w.rows(c.tobytes())
+            w.end()
+            handed.set()
+        threading.Thread(target=hand_over, daemon=True).start()
+        assert handed.wait(60), "rows() waited for a writer that was stopped"
+        assert w.error is None
+    finally:
+        os.kill(w.proc.pid, signal.SIGCONT)
+    assert w.finish() == [out / "trace.csv"]
+    want = (",".join(TRACE_COLUMNS) + "\n").encode() + b"".join(format_rows_reference(c) for c in chunks)
+    assert (out / "trace.csv").read_bytes() == want
+
+
+def test_the_figures_drawn_beside_the_loop_are_those_a_process_of_their_own_draws(tmp_path):
+    # the writer forks a process per figure after its warm-up; a font object used on both sides
+    # of a fork reads its file at one shared offset, and glyphs came out corrupt.  The figures
+    # must be, byte for byte, what a fresh process draws from the same run.
+    r = _cli(tmp_path / "run", "--delay-ms", "100")
+    assert r.returncode == 0, r.stderr
+    fresh = tmp_path / "fresh"
+    code = f"""
+import sys
+from pathlib import Path
+from common.experiments.plot import contact_intervals, draw_joint, figure_header, figure_labels
+from common.experiments.trace import TRACE_COLUMNS
+from common.experiments.virtual import run_virtual
+from common.settings import load_scenario, load_side_config
+sc = load_scenario({SHORT!r})
+m, s = load_side_config("config/master.yaml", "master"), load_side_config("config/slave.yaml", "slave")
+res = run_virtual(sc, m, s, delay_ms=100.0)
+tr = {{c: res.trace[:, i] for i, c in enumerate(TRACE_COLUMNS)}}
+eps, title = figure_labels(figure_header(sc.name, 100.0, m.thresholds.eps), "run")
+out = Path({str(fresh)!r}); out.mkdir()
+for j in (1, 2, 3):
+    draw_joint(out / f"joint{{j}}.png", j, tr, contact_intervals(tr), eps[j - 1], title)
+"""
+    f = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert f.returncode == 0, f.stderr
+    for j in (1, 2, 3):
+        assert (tmp_path / "run" / f"joint{j}.png").read_bytes() == (fresh / f"joint{j}.png").read_bytes(), j
+
+
+@pytest.mark.parametrize("bad", [["--scenario", "nowhere.yaml"], ["--delay-ms", "-5"],
+                                 ["--master-config", "tests/scenarios/contact_short.yaml"]],
+                         ids=["scenario", "delay", "config"])
+def test_a_run_refused_at_its_start_leaves_no_writer_and_no_directory(tmp_path, bad):
+    # the writer starts before the files are read: a refusal must stop it, and it must not
+    # have made the output directory or anything in it
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "common.experiments.cli", "--scenario", SHORT, "--mode", "virtual",
+           "--out", str(out), "--quiet", *bad]
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()
+    assert not _writer_alive(out)

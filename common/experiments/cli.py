@@ -11,17 +11,13 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import shutil
 import sys
 from pathlib import Path
 
-from ..model import compiled
-from ..settings.network import read_net
-from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
-from ..settings.scenario import MAX_DELAY_MS, load_scenario
 from ..core.schemes import SCHEMES
-from ..settings.side import load_side_config
-from .trace import write_summary
+from ..settings.reader import EXIT_CONFIG, ConfigError
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -46,8 +42,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    return run(build_parser().parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    # a virtual run's trace.csv and figures are made by a process of its own: started first,
+    # it imports numpy and matplotlib while this one imports its modules and reads the files
+    writer = TraceWriter(Path(args.out), figures=not args.no_figures) if args.mode == "virtual" else None
+    try:
+        code = _run(args, writer)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if code != 0 and writer is not None and writer.proc.returncode is None:
+        writer.abort()
+    return code
+
+
+def _run(args, writer: TraceWriter | None) -> int:
+    from ..model import compiled
+    from ..settings.network import read_net
+    from ..settings.reader import output_dir
+    from ..settings.scenario import MAX_DELAY_MS, load_scenario
+    from ..settings.side import load_side_config
+    from .plot import figure_header
+    from .trace import write_summary
+
     if args.delay_ms is not None and not (0.0 <= args.delay_ms <= MAX_DELAY_MS and math.isfinite(args.delay_ms)):
         print(f"teleop-experiment: --delay-ms must be within 0..{MAX_DELAY_MS:g}, got {args.delay_ms}",
               file=sys.stderr)
@@ -64,33 +86,29 @@ def main(argv: list[str] | None = None) -> int:
         if args.mode == "realtime":
             from .realtime import run_realtime
             return run_realtime(args, scenario, mcfg, scfg)
+        assert writer is not None
         if mcfg.backend != "simulated" or scfg.backend != "simulated":
             raise ConfigError(mcfg.path if mcfg.backend != "simulated" else scfg.path, "device.backend",
                               "virtual mode needs the simulated backend")
         from .virtual import run_virtual
-        out = output_dir(args.out)
-        log.info("virtual run of %s, delay %.0f ms each way, loop modules %s", scenario.name,
-                 scenario.delay_ms if args.delay_ms is None else args.delay_ms, compiled.status())
-        if stale := compiled.stale_warning():
-            log.warning("%s", stale)
         if args.record is not None and not args.record.endswith((".csv", ".mcap")):
             raise ConfigError("command line", "--record", f"must end in .csv or .mcap, got {args.record!r}")
-        # trace.csv and the figures are made by a process of their own while the loop runs
-        writer = TraceWriter(out, figures=not args.no_figures)
-        try:
-            res = run_virtual(scenario, mcfg, scfg, args.delay_ms, progress=not args.quiet and sys.stderr.isatty(),
-                              extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows,
-                              on_end=writer.end)
-        except BaseException:
-            writer.abort()
-            raise
+        out = output_dir(args.out)
+        delay_ms = scenario.delay_ms if args.delay_ms is None else args.delay_ms
+        log.info("virtual run of %s, delay %.0f ms each way, loop modules %s", scenario.name, delay_ms,
+                 compiled.status())
+        if stale := compiled.stale_warning():
+            log.warning("%s", stale)
+        writer.begin(figure_header(scenario.name, delay_ms, mcfg.thresholds.eps))
+        res = run_virtual(scenario, mcfg, scfg, delay_ms, progress=not args.quiet and sys.stderr.isatty(),
+                          extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows,
+                          on_end=writer.end)
     except ConfigError as exc:
         print(f"teleop-experiment: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     try:
         write_summary(out / "summary.json", res.summary)
     except OSError as exc:
-        writer.abort()
         print(f"teleop-experiment: cannot write {out / 'summary.json'}: {exc.strerror or exc}", file=sys.stderr)
         return 1
     try:
@@ -121,5 +139,19 @@ def record(path: Path, res, scenario, mcfg, trace_csv: Path) -> None:
         log.info("wrote %s (%d messages)", path, n)
 
 
+def entry() -> None:
+    """The ``teleop-experiment`` command.  A virtual run leaves without the interpreter's
+    teardown of numpy, matplotlib's writer pipe and the compiled modules (some 30 ms of a
+    1.5 s command): its files are written, synced and closed by then, its log flushed here."""
+    args = build_parser().parse_args()
+    code = run(args)
+    if args.mode != "virtual":  # the daemons' runner: the usual exit
+        sys.exit(code)
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -10,6 +11,14 @@ from ..model.dynamics import gravity3
 from .trace import COL
 
 JOINTS = (0, 1, 2)
+
+
+def _per_row(f, *columns) -> np.ndarray:
+    """``f(*row)`` (three floats) of every row of the columns, as an (n, 3) array: the model's
+    own scalar function, row by row, without a tuple per row to convert (a third of the time)."""
+    n = len(columns[-1])
+    values = itertools.chain.from_iterable(map(f, *[c.tolist() if isinstance(c, np.ndarray) else c for c in columns]))
+    return np.fromiter(values, float, count=3 * n).reshape(n, 3)
 
 
 def intervals(mask: np.ndarray, t: np.ndarray, merge_gap_s: float = 0.0) -> list[tuple[float, float]]:
@@ -105,7 +114,7 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     near[1:] |= contact[:-1]
     near[:-1] |= contact[1:]
     sponges = [ob for ob in obstacles if hasattr(ob, "normal")]
-    tips = np.array([tip_position(*q) for q in qs[near].tolist()]) if sponges and near.any() else None
+    tips = _per_row(tip_position, *qs[near].T) if sponges and near.any() else None
     for ob in sponges:
         if tips is not None:
             depth = -((tips - np.asarray(ob.point)) @ np.asarray(ob.normal))
@@ -158,7 +167,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     sel = c_then & after
     if sel.sum() > 10:
         # what the operator feels: tau_h beyond N̂(θm), the model's one definition, at the rows used
-        g = np.array([gravity3(k, q2, q3) for q2, q3 in qm[sel, 1:3].tolist()])
+        g = _per_row(gravity3, itertools.repeat(k), *qm[sel, 1:3].T)
         e, f = env_then[sel], tau_h[sel] - g
         norm = float(np.sqrt((e ** 2).sum(axis=1).mean()))
         misfit = float(np.sqrt(((f - e) ** 2).sum(axis=1).mean()))

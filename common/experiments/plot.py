@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
@@ -79,107 +78,146 @@ def figure_header(scenario: str, delay_ms_each_way: float, eps_rad) -> dict:
             "joints": {f"joint{j + 1}": {"threshold_deg": round(math.degrees(eps_rad[j]), 4)} for j in range(3)}}
 
 
-def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
-             source: Path | None = None, trace: dict[str, np.ndarray] | None = None,
-             summary: dict | None = None, parallel: bool = False) -> list[Path]:
-    """Draw joint1.png..joint3.png into ``out``, from ``trace`` and ``summary`` when given
-    (the caller's run in memory), else from ``source`` (an MCAP) or ``out/trace.csv``.
-    ``parallel``: joints 2 and 3 in forked processes of their own (the trace writer, which
-    has matplotlib loaded and warm by then), joint 1 here; an error in any is raised here."""
-    if trace is not None:
-        tr = trace
-        summary = summary or {}
-    elif source is not None and source.suffix == ".mcap":
-        tr, summary = load_mcap(source)
-    else:
-        tr = load_trace(out / "trace.csv")
-        summary_path = out / "summary.json"
-        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+def figure_labels(summary: dict, name: str = "", thresholds_deg: tuple[float, float, float] | None = None,
+                  title: str = "") -> tuple[tuple[float, float, float], str]:
+    """The thresholds (deg) and the title of a run's figures, from its summary (or
+    ``figure_header``) unless given; ``name`` stands in for a missing scenario."""
     if thresholds_deg is None:
         joints = summary.get("joints", {})
         thresholds_deg = tuple(joints.get(f"joint{j}", {}).get("threshold_deg", d)
                                for j, d in zip((1, 2, 3), (3.0, 7.0, 7.0)))  # type: ignore[assignment]
     if not title:
         delay = summary.get("delay_ms_each_way")
-        title = f"{summary.get('scenario', out.name)}" + (f", delay {delay:g} ms each way" if delay is not None else "")
-    t = tr["t"]
-    contact = intervals(tr["contact"] > 0.5, t) if "contact" in tr else []
-    jobs = {}
-    if parallel:
-        for j in (2, 3):
-            pid = os.fork()
-            if pid == 0:  # the child: one figure, then out without running the parent's exit code
-                code = 0
-                try:
-                    _draw_joint(out / f"joint{j}.png", j, tr, t, contact, thresholds_deg[j - 1], title)
-                except BaseException as exc:  # its reason, for the parent's error
-                    print(f"joint{j}.png: {type(exc).__name__}: {exc}", file=sys.stderr)
-                    code = 1
-                finally:
-                    sys.stderr.flush()
-                    os._exit(code)
-            jobs[j] = pid
-    written = [_draw_joint(out / f"joint{j}.png", j, tr, t, contact, thresholds_deg[j - 1], title)
-               for j in (1, 2, 3) if j not in jobs]
-    for j, pid in jobs.items():
-        _, status = os.waitpid(pid, 0)
-        if os.waitstatus_to_exitcode(status) != 0:
-            raise RuntimeError(f"drawing joint{j}.png failed (its reason is the line before)")
-        written.append(out / f"joint{j}.png")
-    return sorted(written)
+        title = f"{summary.get('scenario', name)}" + (f", delay {delay:g} ms each way" if delay is not None else "")
+    return thresholds_deg, title  # type: ignore[return-value]
 
 
-def warm_up() -> None:
-    """Draw one small figure of the same layout into memory: fonts, mathtext and the tick
-    machinery are then loaded, in a process that forks its figures afterwards (trace_writer)."""
-    import io
-    t = np.linspace(0.0, 1.0, 16)
-    tr = {f"{k}{j}": t for k in ("q_m", "q_s", "e_m", "tau_s", "tau_h") for j in (1, 2, 3)}
-    _draw_joint(io.BytesIO(), 1, tr, t, [(0.2, 0.4)], 3.0, "warm-up")
+def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
+             source: Path | None = None) -> list[Path]:
+    """Draw joint1.png..joint3.png into ``out``, from ``source`` (an MCAP) or ``out/trace.csv``
+    (with ``out/summary.json`` for the thresholds and the title, unless given)."""
+    if source is not None and source.suffix == ".mcap":
+        tr, summary = load_mcap(source)
+    else:
+        tr = load_trace(out / "trace.csv")
+        summary_path = out / "summary.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    eps, title = figure_labels(summary, out.name, thresholds_deg, title)
+    contact = contact_intervals(tr)
+    return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title) for j in (1, 2, 3)]
 
 
-def _draw_joint(path, j: int, tr: dict[str, np.ndarray], t: np.ndarray, contact: list, eps: float,
-                title: str):
-    """One figure, to ``path`` (a file name or a binary file object); returns ``path``."""
+def contact_intervals(tr: dict[str, np.ndarray]) -> list[tuple[float, float]]:
+    """The slave's contact intervals of a trace (shaded in the figures)."""
+    return intervals(tr["contact"] > 0.5, tr["t"]) if "contact" in tr else []
+
+
+DPI = 110  # the figures' resolution
+# warm_up() draws at another: matplotlib caches what it measured (text, mathtext) by dpi, with
+# the font objects it used, and a font object used on both sides of a fork reads its file at
+# one shared offset (glyphs come out corrupt: FT_Load_Glyph errors, seen with a shared cache)
+WARM_UP_DPI = 50
+
+
+def load_matplotlib():
+    """matplotlib, on the file backend: its pyplot module."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
 
-    # a fixed layout: the constrained one measured every label of every figure, which took
-    # longer than drawing the lines
-    fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True,
-                             gridspec_kw={"left": 0.085, "right": 0.985, "top": 0.955, "bottom": 0.07,
-                                          "hspace": 0.12})
-    ax = axes[0]
-    ax.plot(*envelope(t, np.degrees(tr[f"q_m{j}"])), label=r"$\theta_m$ (master)", color="tab:blue", lw=1.2)
-    ax.plot(*envelope(t, np.degrees(tr[f"q_s{j}"])), label=r"$\theta_s$ (slave)", color="tab:orange", lw=1.2,
-            ls="--")
-    ax.set_ylabel("position [deg]")
+
+def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str,
+               dpi: int = DPI):
+    """Joint ``j``'s figure, laid out and drawn at once (``JointFigure``); returns ``path``."""
+    return JointFigure(j, eps_deg, title, dpi).finish(path, tr, contact)
+
+
+# the tick marks made with a figure's layout, per axis: about what its draw uses (matplotlib
+# makes them one by one as a draw needs them, some 15 % of a figure's time)
+TICKS_AHEAD = 9
+
+
+class JointFigure:
+    """Joint ``j``'s figure in the layout of the paper's Figs 6-11, laid out before its data
+    (axes, labels, legends, title, tick marks): the trace writer lays its figures out while
+    the run goes on, and ``finish`` puts the data in and saves."""
+
+    def __init__(self, j: int, eps_deg: float, title: str, dpi: int = DPI) -> None:
+        plt = load_matplotlib()
+        self.j, self.dpi = j, dpi
+        # a fixed layout: the constrained one measured every label of every figure, which took
+        # longer than drawing the lines
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, dpi=dpi,
+                                 gridspec_kw={"left": 0.085, "right": 0.985, "top": 0.955, "bottom": 0.07,
+                                              "hspace": 0.12})
+        self.fig, self.axes = fig, axes
+        ax = axes[0]
+        self.lines = {"q_m": ax.plot([], [], label=r"$\theta_m$ (master)", color="tab:blue", lw=1.2)[0],
+                      "q_s": ax.plot([], [], label=r"$\theta_s$ (slave)", color="tab:orange", lw=1.2, ls="--")[0]}
+        ax.set_ylabel("position [deg]")
+        ax.legend(loc="upper right", fontsize=8)
+        ax.set_title(f"Joint {j} — {title}")
+        ax = axes[1]
+        self.lines["e_m"] = ax.plot([], [], color="tab:red", lw=1.0, label=r"$e_m$ (master side)")[0]
+        ax.axhspan(-eps_deg, eps_deg, color="tab:green", alpha=0.12, label=rf"$\pm\varepsilon$ = {eps_deg:g} deg")
+        ax.axhline(eps_deg, color="tab:green", lw=0.8)
+        ax.axhline(-eps_deg, color="tab:green", lw=0.8)
+        ax.set_ylabel("error [deg]")
+        ax.legend(loc="upper right", fontsize=8)
+        ax = axes[2]
+        self.lines["tau_s"] = ax.plot([], [], color="tab:purple", lw=1.0, label=r"$\tau_s$ (slave)")[0]
+        self.lines["tau_h"] = ax.plot([], [], color="black", lw=1.0, label=r"$\tau_h$ (master feedback)")[0]
+        ax.set_ylabel("torque [mN·m]")
+        ax.set_xlabel("time [s]")
+        ax.legend(loc="upper right", fontsize=8)
+        for a in axes:
+            a.grid(True, alpha=0.3)
+        axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
+                     va="top", color="0.35")
+        for a in axes:  # made last: a tick mark takes the axis' settings as they are when it is made
+            a.xaxis.get_major_ticks(TICKS_AHEAD)
+            a.yaxis.get_major_ticks(TICKS_AHEAD)
+
+    def finish(self, path, tr: dict[str, np.ndarray], contact: list):
+        """The data in (``tr``: the trace's columns; ``contact``: the slave's contact
+        intervals, shaded), the axes scaled to them, saved to ``path`` (a file name or a
+        binary file object; None: drawn, not saved); returns ``path``."""
+        j, t = self.j, tr["t"]
+        for key in ("q_m", "q_s", "e_m"):
+            self.lines[key].set_data(*envelope(t, np.degrees(tr[f"{key}{j}"])))
+        for key in ("tau_s", "tau_h"):  # N·m -> mN·m
+            self.lines[key].set_data(*envelope(t, tr[f"{key}{j}"] * 1000.0))
+        for a in self.axes:
+            for (c0, c1) in contact:
+                a.axvspan(c0, c1, color="0.5", alpha=0.15, lw=0)
+            a.relim()
+            a.autoscale_view()
+        if path is None:
+            self.fig.canvas.draw()
+        else:  # zlib level 1: a quarter of the encoding time of the default 6, for files some 15 % larger
+            self.fig.savefig(path, dpi=self.dpi, format="png", pil_kwargs={"compress_level": 1})
+        load_matplotlib().close(self.fig)
+        return path
+
+
+def warm_up() -> None:
+    """Draw a small figure with what the joint figures hold (a line, mathtext in a legend, a
+    title, labels, a grid, a shaded span) at ``WARM_UP_DPI``, not saved: matplotlib's lazy
+    modules, its mathtext grammar and its font list are then loaded and built, once, in a
+    process that forks its figures afterwards (``trace_writer``).  (Drawing a whole joint
+    figure instead took 0.17 s against 0.06, for the same time per figure after the fork.)"""
+    plt = load_matplotlib()
+    fig, ax = plt.subplots(figsize=(2.0, 2.0), dpi=WARM_UP_DPI)
+    ax.plot([0.0, 1.0], [0.0, 1.0], label=r"$\theta_m$ (master)")
+    ax.axvspan(0.2, 0.4, color="0.5", alpha=0.15, lw=0)
+    ax.axhspan(-0.1, 0.1, color="tab:green", alpha=0.12)
     ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(f"Joint {j} — {title}")
-    ax = axes[1]
-    ax.plot(*envelope(t, np.degrees(tr[f"e_m{j}"])), color="tab:red", lw=1.0, label=r"$e_m$ (master side)")
-    ax.axhspan(-eps, eps, color="tab:green", alpha=0.12, label=rf"$\pm\varepsilon$ = {eps:g} deg")
-    ax.axhline(eps, color="tab:green", lw=0.8)
-    ax.axhline(-eps, color="tab:green", lw=0.8)
-    ax.set_ylabel("error [deg]")
-    ax.legend(loc="upper right", fontsize=8)
-    ax = axes[2]
-    ax.plot(*envelope(t, tr[f"tau_s{j}"] * 1000.0), color="tab:purple", lw=1.0, label=r"$\tau_s$ (slave)")
-    ax.plot(*envelope(t, tr[f"tau_h{j}"] * 1000.0), color="black", lw=1.0, label=r"$\tau_h$ (master feedback)")
+    ax.set_title("warm-up")
     ax.set_ylabel("torque [mN·m]")
-    ax.set_xlabel("time [s]")
-    ax.legend(loc="upper right", fontsize=8)
-    for a in axes:
-        for (c0, c1) in contact:
-            a.axvspan(c0, c1, color="0.5", alpha=0.15, lw=0)
-        a.grid(True, alpha=0.3)
-    axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
-                 va="top", color="0.35")
-    # zlib level 1: a quarter of the encoding time of the default 6, for files some 15 % larger
-    fig.savefig(path, dpi=110, format="png", pil_kwargs={"compress_level": 1})
+    ax.grid(True, alpha=0.3)
+    fig.canvas.draw()
     plt.close(fig)
-    return path
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,11 +9,14 @@ moment the master's simulated operator started its script.
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 from pathlib import Path
 
 import numpy as np
+
+from ..model import kernels
 
 TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e_m2", "e_m3",
                  "e_s1", "e_s2", "e_s3", "tau_s1", "tau_s2", "tau_s3", "tau_h1", "tau_h2", "tau_h3",
@@ -23,10 +26,28 @@ COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by n
 FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
 
 
+def format_rows(rows: np.ndarray, formats=FORMATS) -> bytes:
+    """``rows`` (float64, one column per format) as CSV lines, the bytes ``np.savetxt`` writes
+    with these formats: by the C kernel (``common/model/_tracefmt.c``, ten times faster)
+    where it is built, else by ``np.savetxt`` itself (``format_rows_reference``)."""
+    if kernels.tracefmt is None:
+        return format_rows_reference(rows, formats)
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    if rows.ndim != 2 or rows.shape[1] != len(formats):
+        raise ValueError(f"format_rows: rows of shape {rows.shape} for {len(formats)} formats")
+    return kernels.tracefmt.format_rows(rows, formats)
+
+
+def format_rows_reference(rows: np.ndarray, formats=FORMATS) -> bytes:
+    buf = io.StringIO()
+    np.savetxt(buf, rows, fmt=formats, delimiter=",")
+    return buf.getvalue().encode()
+
+
 def write_trace(path: Path, trace: np.ndarray) -> None:
-    with open(path, "w", newline="") as f:
-        f.write(",".join(TRACE_COLUMNS) + "\n")
-        np.savetxt(f, trace, fmt=FORMATS, delimiter=",")
+    with open(path, "wb") as f:
+        f.write((",".join(TRACE_COLUMNS) + "\n").encode())
+        f.write(format_rows(trace))
 
 
 def write_summary(path: Path, summary: dict) -> None:

@@ -34,7 +34,6 @@ from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
 from .metrics import contact_quality, scheme_metrics, summarize
-from .plot import figure_header
 from .trace import TRACE_COLUMNS
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
@@ -69,9 +68,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     ``probe(t, master, slave)``: called after every tick (tests read the cores there).
     ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
     the last call (float64, ``TRACE_COLUMNS`` per row): the CLI's trace writer formats them
-    while the loop goes on (``trace_writer``).  ``on_end(header)``: called after the last rows,
-    before the summary is computed, with what the figures take from it
-    (``plot.figure_header``): the writer's figures start meanwhile.
+    while the loop goes on (``trace_writer``).  ``on_end()``: called after the last rows,
+    before the summary is computed: the writer's figures are finished meanwhile.
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
     ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
     bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
@@ -114,8 +112,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     mcore, score = master.core, slave.core
     # the loop makes no reference cycles: its garbage goes by reference counting, and the
     # cyclic collector, run every 2000 allocations or so, would only walk the live objects.
-    # Collected once here; on again after the loop.
-    gc.collect()
+    # Off for the loop (the cycles of the set-up wait for the next collection); on again after.
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -139,13 +136,13 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     if on_rows is not None and sent < len(rows):
         on_rows(bytes(rows[sent:]))
     if on_end is not None:
-        on_end(figure_header(scenario.name, delay_s * 1000.0, master_cfg.thresholds.eps))
+        on_end()
     if bar is not None:
         bar.n = round(n * dt, 3)
         bar.refresh()
         bar.close()
     wall = time.perf_counter() - wall0
-    rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS)).copy()
+    rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS))  # (rows is not changed again)
     summary = summarize(rec[:, 0], rec[:, 7:10], rec[:, 16:19], rec[:, 19],
                         master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)
     mc, sc = master.endpoint.counters, slave.endpoint.counters
@@ -165,5 +162,5 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     })
     for dev in (mdev, sdev):
         dev.shutdown()
-    ext = np.frombuffer(xrows, dtype=float).reshape(-1, len(EXTRA_COLUMNS)).copy() if xrows is not None else None
+    ext = np.frombuffer(xrows, dtype=float).reshape(-1, len(EXTRA_COLUMNS)) if xrows is not None else None
     return RunResult(rec, summary, wall, ext)

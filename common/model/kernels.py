@@ -1,12 +1,13 @@
 """The switch between the compiled kernels and their Python references.
 
 ``common.model._control`` (computed torque), ``common.model._plant``
-(the simulator's physics step and hand) and ``common.model._wire`` (the datagram
-decoder of ``common.core.wire``, which lives here only because this is where the
-compiled kernels are switched) are optional C extensions built at install
-where a compiler is available; their arithmetic is that of the Python code, which stays
+(the simulator's physics step and hand), ``common.model._wire`` (the datagram
+decoder and encoder of ``common.core.wire``) and ``common.model._tracefmt`` (trace rows
+as CSV text, for ``common.experiments.trace``; these two live here only because this is
+where the compiled kernels are switched) are optional C extensions built at install
+where a compiler is available; their results are those of the Python code, which stays
 the reference (tests hold them equal bit for bit).  ``TELEOP_PURE_PYTHON=1`` in the
-environment disables both, at import time.  Everything that can use a kernel asks here.
+environment disables them all, at import time.  Everything that can use a kernel asks here.
 """
 
 from __future__ import annotations
@@ -33,10 +34,13 @@ plant: ModuleType | None = _load("_plant")
 """integrate, hand_torque, LAYOUT; None when not built or disabled."""
 wire: ModuleType | None = _load("_wire")
 """decode (the datagram decoder of common.core.wire); None when not built or disabled."""
+tracefmt: ModuleType | None = _load("_tracefmt")
+"""format_rows (trace rows as CSV text, the bytes of np.savetxt); None when not built or disabled."""
 
 
 def status() -> dict[str, str]:
     """Which arithmetic runs, for summaries and logs."""
     return {"control": "compiled" if control is not None else "python",
             "plant": "compiled" if plant is not None else "python",
-            "wire": "compiled" if wire is not None else "python"}
+            "wire": "compiled" if wire is not None else "python",
+            "tracefmt": "compiled" if tracefmt is not None else "python"}

@@ -31,13 +31,22 @@ import subprocess
 import sys
 from typing import Sequence
 
+from ..model import kernels
+
 log = logging.getLogger("teleop.recorder")
 
 F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 
 
 def format_rows(fmt: str, row_struct: struct.Struct, data: bytes | bytearray | memoryview) -> str:
-    """CSV text of packed float64 rows (``data`` holds a whole number of rows)."""
+    """CSV text of packed float64 rows (``data`` holds a whole number of rows): the trace's C
+    formatter where it is built (the bytes of ``fmt % row``, some ten times faster), else, and
+    for a batch with a number an integer column cannot hold, row by row below."""
+    if kernels.tracefmt is not None and row_struct.format.lstrip("=<") == "%dd" % len(fmt.split(",")):
+        try:
+            return kernels.tracefmt.format_rows(data, tuple(fmt.rstrip("\n").split(","))).decode("ascii")
+        except (ValueError, OverflowError):  # a non-finite number in an integer column: the rows below
+            pass
     out = []
     for row in row_struct.iter_unpack(data):
         try:

@@ -37,9 +37,10 @@ def output_dir(path: str | Path, flag: str = "--out") -> Path:
     return out
 
 
-class _Loader(yaml.SafeLoader):
+class _Loader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
     """YAML 1.1 reads ``1e-3`` as a string (it wants ``1.0e-3``); the 1.2 float form is
-    what people type, so it is read as a number here."""
+    what people type, so it is read as a number here.  libyaml's parser where PyYAML has it
+    (a tenth of the pure-Python parser's time; the same constructor and resolvers)."""
 
 
 _Loader.add_implicit_resolver(
