@@ -231,3 +231,24 @@ def test_a_run_refused_at_its_start_leaves_no_writer_and_no_directory(tmp_path, 
     assert "Traceback" not in r.stderr
     assert not out.exists()
     assert not _writer_alive(out)
+
+
+def test_the_writer_and_its_figures_run_below_the_loops_priority(tmp_path):
+    # background work: on two vCPUs the loop must keep a CPU while the figures are laid out
+    from common.experiments.trace_writer import WRITER_NICENESS, TraceWriter
+    out = tmp_path / "run"
+    out.mkdir()
+    w = TraceWriter(out, figures=True)
+    try:
+        w.begin({"scenario": "nice", "delay_ms_each_way": 0.0})
+        deadline = time.monotonic() + 60
+        kids: list[int] = []
+        while time.monotonic() < deadline and len(kids) < 3:  # the figures' processes, forked at the header
+            kids = [int(p) for p in (Path(f"/proc/{w.proc.pid}/task/{w.proc.pid}/children").read_text().split())]
+            time.sleep(0.05)
+        assert len(kids) == 3, "the writer did not fork its three figures"
+        want = min(19, os.getpriority(os.PRIO_PROCESS, 0) + WRITER_NICENESS)  # niceness adds to the caller's
+        for pid in [w.proc.pid] + kids:
+            assert os.getpriority(os.PRIO_PROCESS, pid) == want
+    finally:
+        w.abort()

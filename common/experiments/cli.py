@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
-from ..settings.reader import EXIT_CONFIG, ConfigError
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -64,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args, writer: TraceWriter | None) -> int:
     from ..model import compiled
     from ..settings.network import read_net
-    from ..settings.reader import output_dir
+    from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir  # (numpy and the rest: after the writer starts)
     from ..settings.scenario import MAX_DELAY_MS, load_scenario
     from ..settings.side import load_side_config
     from .plot import figure_header

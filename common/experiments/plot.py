@@ -179,6 +179,20 @@ class JointFigure:
             a.xaxis.get_major_ticks(TICKS_AHEAD)
             a.yaxis.get_major_ticks(TICKS_AHEAD)
 
+    def measure_text(self) -> None:
+        """Lay out the figure's fixed text (title, labels, legends, mathtext) on the renderer
+        its draw will use: matplotlib keeps what it measured (by renderer, text, font and
+        dpi), and ``finish`` finds it measured.  The trace writer's figures do this while the
+        run goes on: 0.03 s of a figure's 0.16-0.19, the same bytes saved."""
+        from matplotlib.text import Text
+        renderer = self.fig.canvas.get_renderer()
+        for text in self.fig.findobj(Text):
+            if text.get_visible() and text.get_text():
+                text.get_window_extent(renderer)
+        for a in self.axes:
+            if (legend := a.get_legend()) is not None:
+                legend.get_window_extent(renderer)
+
     def finish(self, path, tr: dict[str, np.ndarray], contact: list):
         """The data in (``tr``: the trace's columns; ``contact``: the slave's contact
         intervals, shaded), the axes scaled to them, saved to ``path`` (a file name or a

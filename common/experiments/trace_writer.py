@@ -43,6 +43,7 @@ import sys
 from pathlib import Path
 
 HEADER = struct.Struct("<cQ")
+WRITER_NICENESS = 10
 
 
 class TraceWriter:
@@ -201,9 +202,9 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
 
 
 def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, int]:
-    """A forked process for joint ``j``'s figure: it lays the figure out at once, waits on a
-    pipe for the number of bytes of rows, reads them from the memfd, draws and saves.  Its
-    fonts are its own (matplotlib empties its font cache in a forked child, and the warm-up
+    """A forked process for joint ``j``'s figure: it lays the figure out at once and measures
+    its text, waits on a pipe for the number of bytes of rows, reads them from the memfd,
+    draws and saves.  Its fonts are its own (matplotlib empties its font cache in a forked child, and the warm-up
     drew at another dpi than the figures': nothing it measured is reused here).  Returns its
     pid and the pipe's write end."""
     from .plot import JointFigure, contact_intervals, figure_labels
@@ -218,6 +219,7 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
     try:  # the child
         os.close(go)
         fig = JointFigure(j, eps[j - 1], title)
+        fig.measure_text()
         msg = _read_all(wait, 8)
         if len(msg) == 8:
             import numpy as np
@@ -248,6 +250,11 @@ def _read_all(fd: int, n: int) -> bytes:
 
 def main() -> int:
     out, shared, figures = Path(sys.argv[1]), int(sys.argv[2]), "--figures" in sys.argv[3:]
+    # below the loop's priority (and so are the figures' processes, forked from here): on two
+    # vCPUs the writer, three figures and the loop were runnable at once while the figures
+    # were laid out, and the loop got its share of the CPUs, not a CPU (a 45 s run's loop
+    # took 0.74-0.89 s beside a writer at the same priority, 0.62-0.83 s beside this one)
+    os.nice(WRITER_NICENESS)
     try:
         for p in serve(out, shared, figures, sys.stdin.buffer):
             print(p)
