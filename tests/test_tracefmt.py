@@ -76,6 +76,14 @@ def test_what_np_savetxt_refuses_is_refused():
     assert kernels.tracefmt.format_rows(np.array([[-0.7, 2.9]]), ("%d", "%d")) == b"0,2\n"  # truncated, as int()
 
 
+def test_the_longest_numbers_are_whole():
+    x = [-1.7976931348623157e308, 1.7976931348623157e308, 5e-324, -2.2250738585072014e-308]
+    forms = ("%.99f", "%d", "%.99g", "%.0f")
+    rows = np.array([[v] * len(forms) for v in x])
+    want = "".join(",".join(f % v for f in forms) + "\n" for v in x)
+    assert kernels.tracefmt.format_rows(rows, forms).decode() == want
+
+
 @pytest.mark.parametrize("formats, data, message", [
     (("%s",), struct.pack("d", 1.0), "is not one of"),
     (("%.6e",), struct.pack("d", 1.0), "is not one of"),

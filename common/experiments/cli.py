@@ -140,8 +140,8 @@ def record(path: Path, res, scenario, mcfg, trace_csv: Path) -> None:
 
 def entry() -> None:
     """The ``teleop-experiment`` command.  A virtual run leaves without the interpreter's
-    teardown of numpy, matplotlib's writer pipe and the compiled modules (some 30 ms of a
-    1.5 s command): its files are written, synced and closed by then, its log flushed here."""
+    teardown of numpy and the compiled modules (some 30 ms of a 1.2-1.5 s command): its files
+    are written, synced and closed by then, and its log and streams are flushed here."""
     args = build_parser().parse_args()
     code = run(args)
     if args.mode != "virtual":  # the daemons' runner: the usual exit

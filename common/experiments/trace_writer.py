@@ -2,12 +2,12 @@
 
 The virtual loop keeps one core busy; formatting its 72 000 CSV rows, importing matplotlib
 and drawing three figures take about as long again.  The writer is started as soon as the
-command line is read, so that it imports numpy and matplotlib while the parent imports its
-own modules and reads the configuration.  Once the run is known (``begin``: its name, delay,
-thresholds and length) it lays the figures out and draws them once without data, so that
-their text and ticks are made; it formats the rows as the loop makes them; when the rows
-end it puts the data into the figures and saves them, while the parent computes the
-summary.
+command line is read, at a lower priority than the loop, so that it imports numpy and
+matplotlib while the parent imports its own modules and reads the configuration.  Once the
+run is known (``begin``: its name, delay and thresholds) it forks a process per figure, which
+lays its figure out and measures its text while the loop runs; the writer formats the rows
+as the loop makes them; when the rows end the figures' processes draw and save, while the
+parent computes the summary.
 
 The rows go through shared memory, not the pipe: the parent writes each chunk into a memfd
 (``os.memfd_create``, handed to the writer at its start) and sends on the pipe only how many
@@ -71,7 +71,7 @@ class TraceWriter:
 
     def begin(self, header: dict) -> None:
         """The output directory exists, and the run is known: ``header`` is what the figures
-        take from a summary (``plot.figure_header``, with the run's length)."""
+        take from a summary (``plot.figure_header``)."""
         self._send(b"H", json.dumps(header).encode())
         self.begun = True
 
@@ -109,13 +109,18 @@ class TraceWriter:
             pass
         self.proc.stdin = None  # closed: communicate() only reads
         out, err = self.proc.communicate()
-        os.close(self.shared)
+        self._close_shared()
         if self.parent_error is not None:
             raise RuntimeError(self.parent_error)
         if self.proc.returncode != 0:  # its reasons, one line each (a figure's own, then the writer's)
             lines = [ln.strip() for ln in err.decode(errors="replace").splitlines() if ln.strip()]
             raise RuntimeError("; ".join(lines[-4:]) if lines else f"the trace writer exited {self.proc.returncode}")
         return [Path(p) for p in out.decode().splitlines()]
+
+    def _close_shared(self) -> None:
+        if self.shared >= 0:  # once: the number may be another file's after it is closed
+            os.close(self.shared)
+            self.shared = -1
 
     def abort(self) -> None:
         """The run failed: stop the writer.  Its .partial file stays if the run made rows (what
@@ -126,7 +131,7 @@ class TraceWriter:
             pass
         self.proc.kill()
         self.proc.wait()
-        os.close(self.shared)
+        self._close_shared()
         if self.begun and self.sent == 0:
             (self.out / "trace.csv.partial").unlink(missing_ok=True)
 
@@ -181,7 +186,7 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
                     break
                 else:
                     raise ValueError(f"unknown frame {kind!r}")
-            for pid, go in workers.values():  # the rows are complete: the figures are drawn now
+            for _, go in workers.values():  # the rows are complete: the figures are drawn now
                 try:
                     os.write(go, struct.pack("<Q", done))
                 except BrokenPipeError:  # a worker that failed: its reason is on stderr, its status below
@@ -190,7 +195,7 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
             os.fsync(f.fileno())
         os.replace(partial, final)
     finally:
-        for pid, go in workers.values():
+        for _, go in workers.values():
             os.close(go)  # (a worker not told to go sees its pipe close, and leaves)
     written = [final]
     for j, (pid, _) in workers.items():
@@ -204,9 +209,9 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
 def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, int]:
     """A forked process for joint ``j``'s figure: it lays the figure out at once and measures
     its text, waits on a pipe for the number of bytes of rows, reads them from the memfd,
-    draws and saves.  Its fonts are its own (matplotlib empties its font cache in a forked child, and the warm-up
-    drew at another dpi than the figures': nothing it measured is reused here).  Returns its
-    pid and the pipe's write end."""
+    draws and saves.  Its fonts are its own (matplotlib empties its font cache in a forked
+    child, and the warm-up drew at another dpi than the figures': nothing it measured is
+    reused here).  Returns its pid and the pipe's write end."""
     from .plot import JointFigure, contact_intervals, figure_labels
     from .trace import TRACE_COLUMNS
     eps, title = figure_labels(header, out.name)

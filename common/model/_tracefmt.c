@@ -33,6 +33,7 @@ static const int64_t IPOW10[19] = {1LL, 10LL, 100LL, 1000LL, 10000LL, 100000LL, 
                                    1000000000000000000LL};
 
 enum { KIND_F = 0, KIND_G = 1, KIND_D = 2 };
+enum { MAX_SLOW = 480, RESERVE = 512 }; /* a number's longest text; the room kept free for one */
 
 typedef struct {
     int kind;
@@ -76,14 +77,14 @@ static int put_uint(char *out, int64_t v) {
     return n;
 }
 
-/* Python's own formatting of x, appended at out (at most 400 bytes: a %.Nf of 1e308 has 309
- * digits before the point); returns the length, or -1 with an exception set. */
+/* Python's own formatting of x, appended at out (at most MAX_SLOW bytes: a %.99f of -1e308
+ * has 1 + 309 + 1 + 99); returns the length, or -1 with an exception set. */
 static int slow(char *out, double x, const Format *f) {
     char *s = PyOS_double_to_string(x, f->kind == KIND_F ? 'f' : 'g', f->prec, 0, NULL);
     if (s == NULL)
         return -1;
     size_t n = strlen(s);
-    if (n > 400) {
+    if (n > MAX_SLOW) {
         PyMem_Free(s);
         PyErr_SetString(PyExc_ValueError, "format_rows: a number too long for its format");
         return -1;
@@ -229,7 +230,7 @@ static int put_d(char *out, double x) {
         return -1;
     Py_ssize_t n;
     const char *c = PyUnicode_AsUTF8AndSize(s, &n);
-    if (c == NULL || n > 400) {
+    if (c == NULL || n > MAX_SLOW) {
         Py_DECREF(s);
         if (c != NULL)
             PyErr_SetString(PyExc_ValueError, "format_rows: a number too long for its format");
@@ -296,7 +297,7 @@ static PyObject *format_rows(PyObject *self, PyObject *args) {
         if (parse_format(PySequence_Fast_GET_ITEM(seq, c), &fmt[c]) < 0)
             goto done;
     Py_ssize_t nrows = view.len / (8 * ncol);
-    /* 32 bytes a number covers every fast path; a slow one may need up to 401 more */
+    /* 32 bytes a number covers every fast path; before each number RESERVE bytes are free */
     size_t cap = (size_t)nrows * (size_t)ncol * 32 + 1024, len = 0;
     out = PyMem_Malloc(cap);
     if (out == NULL) {
@@ -306,7 +307,7 @@ static PyObject *format_rows(PyObject *self, PyObject *args) {
     const char *base = (const char *)view.buf;
     for (Py_ssize_t r = 0; r < nrows; r++) {
         for (Py_ssize_t c = 0; c < ncol; c++) {
-            if (cap - len < 512) {
+            if (cap - len < RESERVE) {
                 size_t ncap = cap * 2;
                 char *bigger = PyMem_Realloc(out, ncap);
                 if (bigger == NULL) {
