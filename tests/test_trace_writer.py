@@ -189,9 +189,10 @@ def test_the_rows_go_by_shared_memory_and_a_writer_that_stands_still_never_holds
 
 
 def test_the_figures_drawn_beside_the_loop_are_those_a_process_of_their_own_draws(tmp_path):
-    # the writer forks a process per figure after its warm-up; a font object used on both sides
-    # of a fork reads its file at one shared offset, and glyphs came out corrupt.  The figures
-    # must be, byte for byte, what a fresh process draws from the same run.
+    # the writer forks a process per figure after its warm-up; matplotlib's font objects cannot
+    # be used across a fork (its font_manager says so), and figures that did use the warm-up's
+    # failed with FT_Load_Glyph errors.  The figures must be, byte for byte, what a fresh
+    # process draws from the same run.
     r = _cli(tmp_path / "run", "--delay-ms", "100")
     assert r.returncode == 0, r.stderr
     fresh = tmp_path / "fresh"

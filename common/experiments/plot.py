@@ -114,8 +114,10 @@ def contact_intervals(tr: dict[str, np.ndarray]) -> list[tuple[float, float]]:
 
 DPI = 110  # the figures' resolution
 # warm_up() draws at another: matplotlib caches what it measured (text, mathtext) by dpi, with
-# the font objects it used, and a font object used on both sides of a fork reads its file at
-# one shared offset (glyphs come out corrupt: FT_Load_Glyph errors, seen with a shared cache)
+# the font objects it used, and "FT2Font objects cannot be used across fork()s because they
+# reference the same FT_Library object" (matplotlib/font_manager.py, which empties its own
+# font cache in a forked child, not these).  Forked figures that drew at the warm-up's dpi
+# failed with FT_Load_Glyph errors ("invalid outline", "too many hints").
 WARM_UP_DPI = 50
 
 
