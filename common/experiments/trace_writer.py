@@ -208,7 +208,7 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
 
 def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, int]:
     """A forked process for joint ``j``'s figure: it lays the figure out at once and measures
-    its text, waits on a pipe for the number of bytes of rows, reads them from the memfd,
+    its text, waits on a pipe for the number of bytes of rows, maps them from the memfd,
     draws and saves.  Its fonts are its own (matplotlib empties its font cache in a forked
     child, and the warm-up drew at another dpi than the figures': nothing it measured is
     reused here).  Returns its pid and the pipe's write end."""
@@ -227,9 +227,13 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
         fig.measure_text()
         msg = _read_all(wait, 8)
         if len(msg) == 8:
+            import mmap
+
             import numpy as np
             n, = struct.unpack("<Q", msg)
-            rows = np.frombuffer(os.pread(shared, n, 0), dtype=float).reshape(-1, len(TRACE_COLUMNS))
+            # the rows mapped, not copied: three figures share the pages of one trace
+            view = mmap.mmap(shared, n, access=mmap.ACCESS_READ) if n else b""
+            rows = np.frombuffer(view, dtype=float).reshape(-1, len(TRACE_COLUMNS))
             tr = {c: rows[:, i] for i, c in enumerate(TRACE_COLUMNS)}
             fig.finish(out / f"joint{j}.png", tr, contact_intervals(tr))
         else:  # the writer failed before the rows were complete (its reason is its own)
