@@ -58,6 +58,21 @@ def _run_through(tmp_path, tap, seconds="6", scenario=FREE):
     return summary(tmp_path, "master"), summary(tmp_path, "slave")
 
 
+def _link_downs_without_a_stall(out) -> list[float]:
+    """The slave's link downs (its trace's link_ok falling) that no stall of the master
+    explains.  The watchdog trips after 25 ms without a valid datagram, and this VM's
+    hypervisor now and then stops both daemons for 20-40 ms (both log a slow tick, both traces
+    show the gap: seen once in some thirty runs of this file), whatever a test does.  A link
+    down with no gap of at least 15 ms in the master's ticks in the 50 ms before it is what a
+    test here is about."""
+    t_m = column(out / "master.csv", "t")
+    gaps = [(a, b) for a, b in zip(t_m, t_m[1:]) if b - a >= 0.015]
+    t_s, link = column(out / "slave.csv", "t"), column(out / "slave.csv", "link_ok")
+    last_up = max(i for i, k in enumerate(link) if k == 1.0)  # after it: the master's BYE, the end
+    downs = [t_s[i] for i in range(1, last_up) if link[i - 1] == 1.0 and link[i] == 0.0]
+    return [d for d in downs if not any(a < d and b > d - 0.05 for a, b in gaps)]
+
+
 def _within_stops(path):
     from common.model.dynamics import JointLimits
     lim = JointLimits()
@@ -74,7 +89,8 @@ def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
     ms, ss = _run_through(tmp_path, tap)
     assert tap.done
     assert ss["rejected_by_reason"] == {"implausible_position": 1}
-    assert ss["faults"] == 0 and ms["faults"] == 0 and ss["link_downs"] == 0
+    assert ss["faults"] == 0 and ms["faults"] == 0
+    assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
     log = (tmp_path / "slave.log").read_text()
     assert "WARNING refused 1 datagram(s) from the peer: implausible_position" in log
     _within_stops(tmp_path / "slave.csv")
@@ -94,7 +110,7 @@ def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
     modes, link = modes[:end], link[:end]
     not_tracking = sum(1 for m in modes if m in (1.0, 2.0)) / len(modes)  # the start-up rendezvous included
     assert not_tracking < 0.10 and sum(link) > 0.8 * len(modes)
-    assert ss["link_downs"] == 0
+    assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
 
 
 def test_one_percent_corruption_both_ways_never_reaches_a_device(tmp_path):
