@@ -188,3 +188,23 @@ def test_without_a_key_a_random_corruption_is_caught_by_the_crc():
                 and bytes(data) not in STATES:
             accepted += 1
     assert accepted == 0
+
+
+def test_a_message_is_equal_and_printed_by_every_field_its_constructor_takes():
+    # the constructors' parameters, read from the source (compiled, the classes carry no
+    # signature): a field added later cannot fall out of equality or repr
+    import ast
+    from pathlib import Path
+    tree = ast.parse((Path(__file__).resolve().parent.parent / "common" / "core" / "messages.py").read_text())
+    for cls in (MasterState, SlaveErrors):
+        node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
+        init = next(n for n in node.body if isinstance(n, ast.FunctionDef) and n.name == "__init__")
+        assert cls.FIELDS == tuple(a.arg for a in init.args.args[1:]), cls.__name__
+    a = MasterState(1, 0.5, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), wave=(1.0, 0.0, 0.0))
+    assert a == MasterState(1, 0.5, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), wave=(1.0, 0.0, 0.0))
+    assert a != MasterState(1, 0.5, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # the last field counts
+    e = SlaveErrors(1, 0.5, 1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), status=2)
+    assert e != SlaveErrors(1, 0.5, 1, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert a != e and (a == 1) is False
+    assert repr(e) == ("SlaveErrors(seq=1, t_send=0.5, answers=1, e=(0.0, 0.0, 0.0), ed=(0.0, 0.0, 0.0), "
+                       "edd=(0.0, 0.0, 0.0), status=2, energy=(0.0, 0.0, 0.0), wave=(0.0, 0.0, 0.0))")

@@ -9,7 +9,7 @@ every field is.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import ClassVar, Final
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -19,8 +19,25 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 new: Final = tuple.__new__
 
 
-class MasterState:
+class _Fields:
+    """Equality and repr by the fields ``FIELDS`` names, in that order (tests compare
+    messages and logs print them; no tick does either)."""
+
+    FIELDS: ClassVar[tuple[str, ...]] = ()
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return all(getattr(self, f) == getattr(other, f) for f in self.FIELDS)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(" + ", ".join(f"{f}={getattr(self, f)}" for f in self.FIELDS) + ")"
+
+
+class MasterState(_Fields):
     """Master -> slave: the operator-side robot's state (Section 4)."""
+
+    FIELDS: ClassVar[tuple[str, ...]] = ("seq", "t_send", "q", "qd", "qdd", "energy", "wave")
 
     def __init__(self, seq: int, t_send: float, q: Vec3, qd: Vec3, qdd: Vec3, energy: Vec3 = ZERO3,
                  wave: Vec3 = ZERO3) -> None:
@@ -40,19 +57,12 @@ class MasterState:
         self.wave = wave
         """The wave variable u_m per joint, sqrt(W) (scheme wave only; else zero)."""
 
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, MasterState):
-            return NotImplemented
-        return (self.seq == other.seq and self.t_send == other.t_send and self.q == other.q and self.qd == other.qd
-                and self.qdd == other.qdd and self.energy == other.energy and self.wave == other.wave)
-
-    def __repr__(self) -> str:
-        return (f"MasterState(seq={self.seq}, t_send={self.t_send}, q={self.q}, qd={self.qd}, qdd={self.qdd}, "
-                f"energy={self.energy}, wave={self.wave})")
 
 
-class SlaveErrors:
+class SlaveErrors(_Fields):
     """Slave -> master: the slave's errors e_s = theta_m - theta_s and derivatives (eqs 21-23)."""
+
+    FIELDS: ClassVar[tuple[str, ...]] = ("seq", "t_send", "answers", "e", "ed", "edd", "status", "energy", "wave")
 
     def __init__(self, seq: int, t_send: float, answers: int, e: Vec3, ed: Vec3, edd: Vec3, status: int = 0,
                  energy: Vec3 = ZERO3, wave: Vec3 = ZERO3) -> None:
@@ -75,13 +85,3 @@ class SlaveErrors:
         self.wave = wave
         """The wave variable v_s per joint (scheme wave only; else zero)."""
 
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, SlaveErrors):
-            return NotImplemented
-        return (self.seq == other.seq and self.t_send == other.t_send and self.answers == other.answers
-                and self.e == other.e and self.ed == other.ed and self.edd == other.edd
-                and self.status == other.status and self.energy == other.energy and self.wave == other.wave)
-
-    def __repr__(self) -> str:
-        return (f"SlaveErrors(seq={self.seq}, t_send={self.t_send}, answers={self.answers}, e={self.e}, "
-                f"ed={self.ed}, edd={self.edd}, status={self.status}, energy={self.energy}, wave={self.wave})")

@@ -129,10 +129,9 @@ def load_matplotlib():
     return plt
 
 
-def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str,
-               dpi: int = DPI):
+def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str):
     """Joint ``j``'s figure, laid out and drawn at once (``JointFigure``); returns ``path``."""
-    return JointFigure(j, eps_deg, title, dpi).finish(path, tr, contact)
+    return JointFigure(j, eps_deg, title).finish(path, tr, contact)
 
 
 # the tick marks made with a figure's layout, per axis: about what its draw uses (matplotlib
@@ -145,12 +144,12 @@ class JointFigure:
     (axes, labels, legends, title, tick marks): the trace writer lays its figures out while
     the run goes on, and ``finish`` puts the data in and saves."""
 
-    def __init__(self, j: int, eps_deg: float, title: str, dpi: int = DPI) -> None:
+    def __init__(self, j: int, eps_deg: float, title: str) -> None:
         plt = load_matplotlib()
-        self.j, self.dpi = j, dpi
+        self.j = j
         # a fixed layout: the constrained one measured every label of every figure, which took
         # longer than drawing the lines
-        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, dpi=dpi,
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, dpi=DPI,
                                  gridspec_kw={"left": 0.085, "right": 0.985, "top": 0.955, "bottom": 0.07,
                                               "hspace": 0.12})
         self.fig, self.axes = fig, axes
@@ -212,7 +211,7 @@ class JointFigure:
         if path is None:
             self.fig.canvas.draw()
         else:  # zlib level 1: a quarter of the encoding time of the default 6, for files some 15 % larger
-            self.fig.savefig(path, dpi=self.dpi, format="png", pil_kwargs={"compress_level": 1})
+            self.fig.savefig(path, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})
         load_matplotlib().close(self.fig)
         return path
 

@@ -225,7 +225,8 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
         os.close(go)
         fig = JointFigure(j, eps[j - 1], title)
         fig.measure_text()
-        msg = _read_all(wait, 8)
+        with os.fdopen(wait, "rb") as go_pipe:
+            msg = go_pipe.read(8)  # 8 bytes, or fewer at the pipe's end
         if len(msg) == 8:
             import mmap
 
@@ -244,17 +245,6 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
     finally:
         sys.stderr.flush()
         os._exit(code)
-
-
-def _read_all(fd: int, n: int) -> bytes:
-    """Up to ``n`` bytes from a pipe, fewer only at its end."""
-    buf = b""
-    while len(buf) < n:
-        b = os.read(fd, n - len(buf))
-        if not b:
-            break
-        buf += b
-    return buf
 
 
 def main() -> int:
