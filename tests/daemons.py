@@ -77,12 +77,16 @@ class Relay:
         self.to_slave_port = self.a.getsockname()[1]
         self.to_master_port = self.b.getsockname()[1]
         self.stopped = False
+        # when each datagram was forwarded (time.monotonic, the daemons' clock): a test can
+        # tell a silence of the relay (this process descheduled) from one of a daemon
+        self.forwarded: dict[str, list[float]] = {"m2s": [], "s2m": []}
         self.threads = [threading.Thread(target=self._run, args=(self.a, self.b, sport, "m2s"), daemon=True),
                         threading.Thread(target=self._run, args=(self.b, self.a, mport, "s2m"), daemon=True)]
         for t in self.threads:
             t.start()
 
     def _run(self, rx: socket.socket, tx: socket.socket, port: int, direction: str) -> None:
+        stamps = self.forwarded[direction]
         while not self.stopped:
             try:
                 data = rx.recvfrom(4096)[0]
@@ -92,6 +96,7 @@ class Relay:
             if out is not None:
                 try:
                     tx.sendto(out, ("127.0.0.1", port))
+                    stamps.append(time.monotonic())
                 except OSError:
                     pass
 

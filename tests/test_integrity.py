@@ -55,22 +55,41 @@ def _run_through(tmp_path, tap, seconds="6", scenario=FREE):
         assert wait(m, 60) == 0 and wait(s, 60) == 0
     finally:
         relay.close()
+    (tmp_path / "relay_m2s.txt").write_text("\n".join(map(repr, relay.forwarded["m2s"])))
     return summary(tmp_path, "master"), summary(tmp_path, "slave")
 
 
-def _link_downs_without_a_stall(out) -> list[float]:
-    """The slave's link downs (its trace's link_ok falling) that no stall of the master
-    explains.  The watchdog trips after 25 ms without a valid datagram, and this VM's
-    hypervisor now and then stops both daemons for 20-40 ms (both log a slow tick, both traces
-    show the gap: seen once in some thirty runs of this file), whatever a test does.  A link
-    down with no gap of at least 15 ms in the master's ticks in the 50 ms before it is what a
-    test here is about."""
+STALL = 0.015  # a silence this long in the 50 ms before a link down explains it (the watchdog: 25 ms)
+
+
+def _longest_silence(times: list[float], before: float, span: float = 0.05) -> float:
+    """The longest interval between consecutive ``times`` that overlaps (before - span, before)."""
+    return max((b - a for a, b in zip(times, times[1:]) if a < before and b > before - span), default=0.0)
+
+
+def _link_downs_without_a_stall(out) -> list[str]:
+    """The slave's link downs (its trace's link_ok falling) that no stall explains, each said
+    with the longest silences around it.  The watchdog trips after 25 ms without a valid
+    datagram, and this VM's hypervisor now and then stops a process for 20-40 ms, whatever a
+    test does: the master (both daemons log a slow tick, both traces show the gap: seen once
+    in some thirty runs of this file), the slave (what waited in its socket is then too old),
+    or the relay in the test's own process (seen once, in CI, with neither daemon's ticks
+    showing a gap).  A link down with none of the three silent for 15 ms in the 50 ms before
+    it, the slave's ticks, the master's ticks and the datagrams the relay forwarded to the
+    slave, is what a test here is about."""
     t_m = column(out / "master.csv", "t")
-    gaps = [(a, b) for a, b in zip(t_m, t_m[1:]) if b - a >= 0.015]
     t_s, link = column(out / "slave.csv", "t"), column(out / "slave.csv", "link_ok")
+    relayed = [float(x) for x in (out / "relay_m2s.txt").read_text().split()]
     last_up = max(i for i, k in enumerate(link) if k == 1.0)  # after it: the master's BYE, the end
     downs = [t_s[i] for i in range(1, last_up) if link[i - 1] == 1.0 and link[i] == 0.0]
-    return [d for d in downs if not any(a < d and b > d - 0.05 for a, b in gaps)]
+    unexplained = []
+    for d in downs:
+        silences = {"master": _longest_silence(t_m, d), "slave": _longest_silence(t_s, d),
+                    "relay": _longest_silence(relayed, d)}
+        if max(silences.values()) < STALL:
+            unexplained.append(f"link down at t={d:.4f}, longest silences before it (ms): "
+                               + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in silences.items()))
+    return unexplained
 
 
 def _within_stops(path):
