@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import sys
 
 from ..core.protocol import Endpoint
@@ -17,13 +18,31 @@ from ..settings.cli import StartError, build_parser, load
 from ..settings.network import read_key
 from ..settings.reader import EXIT_CONFIG, ConfigError
 from .daemon import Daemon
+from .logs import start_logging
 
 
 def run_daemon(role: str, argv: list[str] | None = None) -> int:
     args = build_parser(role).parse_args(argv)
-    logging.basicConfig(level=getattr(logging, args.log_level, logging.INFO),
-                        format=f"%(asctime)s {role} %(levelname)s %(message)s", stream=sys.stderr)
-    prog = f"teleop-{role}"
+    # started here, before the loop takes SCHED_FIFO: the log's writes wait at ordinary
+    # priority, never in a tick (common/runtime/logs.py)
+    log_writer = start_logging(sys.stderr, getattr(logging, args.log_level, logging.INFO),
+                               f"%(asctime)s {role} %(levelname)s %(message)s")
+    code, error = 1, None
+    try:
+        code, error = _run(role, args)
+    finally:
+        if not log_writer.stop():
+            # stderr has not taken a line for 2 s (a pipe nobody reads): the interpreter's
+            # exit would wait on it forever (logging's shutdown, the flush of sys.stderr).
+            # The files are closed by now; the lines still queued are lost.
+            os._exit(code)
+    if error is not None:  # after the queued lines: the cause is the last line
+        print(f"teleop-{role}: {error}", file=sys.stderr)
+    return code
+
+
+def _run(role: str, args) -> tuple[int, Exception | None]:
+    """The exit code, and the error that stopped the start (said by the caller, last)."""
     try:
         cfg, net, scenario, run = load(args, role)
         key = read_key(net.key_file, cfg.path) if net.key_file else None
@@ -34,8 +53,7 @@ def run_daemon(role: str, argv: list[str] | None = None) -> int:
         side = build_side(cfg, endpoint, build_device(cfg, scenario), logging.getLogger(f"teleop.{role}"))
         daemon = Daemon(side, cfg, net, run)
     except (ConfigError, StartError, DeviceError) as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        return EXIT_CONFIG, exc
     try:
         import uvloop
         runner = uvloop.run
@@ -43,9 +61,8 @@ def run_daemon(role: str, argv: list[str] | None = None) -> int:
         logging.getLogger(f"teleop.{role}").warning("uvloop not installed; using the standard asyncio loop")
         runner = asyncio.run
     try:
-        return runner(daemon.run())
+        return runner(daemon.run()), None
     except StartError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        return EXIT_CONFIG, exc
     except KeyboardInterrupt:
-        return 0
+        return 0, None
