@@ -83,7 +83,7 @@ class TraceWriter:
         except (BrokenPipeError, OSError):
             self.error = "the trace writer stopped"  # its own message is read in finish()
 
-    def rows(self, chunk: bytes) -> None:
+    def rows(self, chunk: bytes | memoryview) -> None:
         if self.error is None:
             try:
                 os.pwrite(self.shared, chunk, self.nbytes)

@@ -58,6 +58,15 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
                     hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
 
 
+def _hand_on(on_rows, rows: bytearray, start: int) -> None:
+    """``on_rows`` given the rows from byte ``start`` as a view, not a copy (the slice and
+    ``bytes`` of it copied each 0.9 MB chunk twice: 30 MB of copies in a 45 s run).  The
+    view is released on return (``rows`` cannot grow while one is held): ``on_rows`` must
+    not keep it."""
+    with memoryview(rows) as view:
+        on_rows(view[start:])
+
+
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
                 delay_ms: float | None = None, progress: bool = False, extra: bool = False,
                 jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None, on_rows=None,
@@ -67,7 +76,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
     ``probe(t, master, slave)``: called after every tick (tests read the cores there).
     ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
-    the last call (float64, ``TRACE_COLUMNS`` per row): the CLI's trace writer formats them
+    the last call (float64, ``TRACE_COLUMNS`` per row), as a memoryview valid during the
+    call: the CLI's trace writer formats them
     while the loop goes on (``trace_writer``).  ``on_end()``: called after the last rows,
     before the summary is computed: the writer's figures are finished meanwhile.
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
@@ -126,7 +136,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
                 probe(i0 * dt, master, slave)
             if (i1 & 4095) == 0 and i1 < n:
                 if on_rows is not None:
-                    on_rows(bytes(rows[sent:]))
+                    _hand_on(on_rows, rows, sent)
                     sent = len(rows)
                 if bar is not None:
                     bar.update(4096 * dt)
@@ -134,7 +144,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         if gc_was_enabled:
             gc.enable()
     if on_rows is not None and sent < len(rows):
-        on_rows(bytes(rows[sent:]))
+        _hand_on(on_rows, rows, sent)
     if on_end is not None:
         on_end()
     if bar is not None:
