@@ -58,7 +58,6 @@ class MasterState(_Fields):
         """The wave variable u_m per joint, sqrt(W) (scheme wave only; else zero)."""
 
 
-
 class SlaveErrors(_Fields):
     """Slave -> master: the slave's errors e_s = theta_m - theta_s and derivatives (eqs 21-23)."""
 
@@ -84,4 +83,3 @@ class SlaveErrors(_Fields):
         """E_in of the slave port per joint, J (every scheme)."""
         self.wave = wave
         """The wave variable v_s per joint (scheme wave only; else zero)."""
-

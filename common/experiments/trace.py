@@ -23,6 +23,7 @@ TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e
                  "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3")
 log = logging.getLogger("teleop.trace")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
+CSV_HEADER = (",".join(TRACE_COLUMNS) + "\n").encode()  # trace.csv's first line
 FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
 
 
@@ -46,7 +47,7 @@ def format_rows_reference(rows: np.ndarray, formats=FORMATS) -> bytes:
 
 def write_trace(path: Path, trace: np.ndarray) -> None:
     with open(path, "wb") as f:
-        f.write((",".join(TRACE_COLUMNS) + "\n").encode())
+        f.write(CSV_HEADER)
         f.write(format_rows(trace))
 
 

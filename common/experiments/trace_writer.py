@@ -147,15 +147,14 @@ def _read_exact(stream, n: int) -> bytes:
 
 
 def _frame(stream) -> tuple[bytes, int]:
-    kind, n = HEADER.unpack(_read_exact(stream, HEADER.size))
-    return kind, n
+    return HEADER.unpack(_read_exact(stream, HEADER.size))
 
 
 def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
     """``shared``: the memfd of the rows; ``stream``: the pipe of frames."""
     import numpy as np
 
-    from .trace import TRACE_COLUMNS, format_rows
+    from .trace import CSV_HEADER, TRACE_COLUMNS, format_rows
     if figures:  # loaded and warmed while the parent imports its modules and reads its files
         from .plot import warm_up
         warm_up()
@@ -171,7 +170,7 @@ def serve(out: Path, shared: int, figures: bool, stream) -> list[Path]:
     done = 0  # bytes of rows formatted
     try:
         with open(partial, "wb") as f:
-            f.write((",".join(TRACE_COLUMNS) + "\n").encode())
+            f.write(CSV_HEADER)
             while True:
                 kind, n = _frame(stream)
                 if kind == b"R":
