@@ -109,6 +109,24 @@ def test_the_compiled_encoder_writes_the_bytes_of_msgpack(head, t_send, answers,
     assert fast == (body + zlib.crc32(body).to_bytes(4, "big") if seal else body)
 
 
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled CRC was not built here")
+def test_the_datagrams_crc_is_zlibs_by_both_routines_at_every_length():
+    """The carry-less multiplication (64 bytes and more, where the CPU has it) and the tables
+    (the rest, and every CPU without it) each give zlib.crc32 over random bytes of every
+    length to 600 and longer ones, and over the patterns that fold to zero."""
+    import random
+    rnd = random.Random(20261215)
+    lengths = list(range(0, 601)) + [rnd.randrange(601, 1 << 16) for _ in range(200)]
+    for n in lengths:
+        for data in (rnd.randbytes(n), bytes(n), b"\xff" * n):
+            want = zlib.crc32(data)
+            assert kernels.wire.crc32(data) == want, n
+            assert kernels.wire.crc32(data, False) == want, n
+    # the sealed decoder and the encoder use the same routine: a datagram of either kind is longer than 64 bytes
+    assert min(len(d) for d in STATES + ERRORS) > 64
+    print("carry-less multiplication:", kernels.wire.crc32_simd())
+
+
 def test_the_encoder_refuses_what_msgpack_refuses_or_cannot_frame():
     for enc in filter(None, (kernels.wire.encode if kernels.wire else None, wire.encode_reference)):
         with pytest.raises(OverflowError):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import heapq
 import random
-from collections import deque
 from typing import Any
 
 
@@ -42,7 +41,11 @@ class DelayLine:
         self._in_burst = False
         self._t_first: float | None = None
         self._rng = random.Random(seed)
-        self._fifo: deque[tuple[float, Any]] = deque()
+        # the FIFO as two lists read from _head on, compacted now and then: compiled, a list's
+        # append and index are native where a deque's are method calls through Python
+        self._due: list[float] = []
+        self._items: list[Any] = []
+        self._head = 0
         self._heap: list[tuple[float, int, Any]] = []
         self._n = 0
         self._last_due = float("-inf")
@@ -51,7 +54,7 @@ class DelayLine:
         self.duplicated = 0
 
     def __len__(self) -> int:
-        return len(self._fifo) + len(self._heap)
+        return len(self._due) - self._head + len(self._heap)
 
     def _lost(self, now: float) -> bool:
         if self._t_first is None:
@@ -92,7 +95,8 @@ class DelayLine:
             if due < self._last_due:
                 due = self._last_due
             self._last_due = due
-            self._fifo.append((due, item))
+            self._due.append(due)
+            self._items.append(item)
 
     def receive(self, now: float, period: float = 0.0) -> list[Any]:
         """The items due at ``now``.  A loop ticking every ``period`` passes it: it then takes
@@ -102,10 +106,22 @@ class DelayLine:
         do not come a tick late when floating point puts the due time a hair after the tick).
         """
         limit = now + 0.5 * period
-        out = []
-        fifo = self._fifo
-        while fifo and fifo[0][0] <= limit:
-            out.append(fifo.popleft()[1])
+        out: list[Any] = []
+        due, items = self._due, self._items
+        head, n = self._head, len(due)
+        while head < n and due[head] <= limit:
+            out.append(items[head])
+            head += 1
+        if head == n:  # all delivered (every tick without delay): empty, nothing to move
+            if n:
+                due.clear()
+                items.clear()
+            head = 0
+        elif head >= 1024 and 2 * head >= n:  # the delivered front dropped, at most every 1024 items
+            del due[:head]
+            del items[:head]
+            head = 0
+        self._head = head
         heap = self._heap
         while heap and heap[0][0] <= limit:
             out.append(heapq.heappop(heap)[2])
@@ -113,8 +129,8 @@ class DelayLine:
 
     def next_due(self) -> float | None:
         cands = []
-        if self._fifo:
-            cands.append(self._fifo[0][0])
+        if self._head < len(self._due):
+            cands.append(self._due[self._head])
         if self._heap:
             cands.append(self._heap[0][0])
         return min(cands) if cands else None

@@ -9,15 +9,10 @@ every field is.
 
 from __future__ import annotations
 
-from typing import ClassVar, Final
+from typing import ClassVar
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-
-# tuple.__new__, what namedtuple's _make does: for the named tuples still built on a hot path
-# (the protocol's events), whose generated __new__ is a Python-level call
-new: Final = tuple.__new__
-
 
 class _Fields:
     """Equality and repr by the fields ``FIELDS`` names, in that order (tests compare

@@ -25,14 +25,19 @@ import hmac
 import math
 import secrets
 from dataclasses import dataclass, field
-from typing import Final, NamedTuple, Union
+from typing import Final
 
-from .messages import MasterState, SlaveErrors, new as _new
+from .events import (ErrorsReceived, Event, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession, Rejected,
+                     StateReceived)
+from .messages import MasterState, SlaveErrors
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
                    decode, decode_sealed, encode, version_of)
 
-__all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS"]
+__all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS",
+           # its events (common.core.events), named here too
+           "Event", "ErrorsReceived", "LinkDown", "LinkUp", "PeerBye", "PeerHello", "PeerSession", "Rejected",
+           "StateReceived"]
 
 WINDOW: Final = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
 WINDOW_MASK: Final = (1 << WINDOW) - 1
@@ -44,47 +49,6 @@ def new_session_id() -> int:
     return secrets.randbits(63) or 1
 
 
-# -- events -------------------------------------------------------------------------
-
-class StateReceived(NamedTuple):
-    msg: MasterState
-    delay: float  # now - t_send, s (one-way delay when both clocks are one host's)
-
-
-class ErrorsReceived(NamedTuple):
-    msg: SlaveErrors
-    delay: float
-
-
-class PeerHello(NamedTuple):
-    session: int
-    knows_us: bool = True  # False: the peer has not heard our current session yet (answered with a HELLO)
-
-
-class PeerSession(NamedTuple):
-    """The peer's session changed: its first one, or a restart (``restarted``)."""
-
-    session: int
-    restarted: bool
-
-
-class PeerBye(NamedTuple):
-    session: int
-
-
-class Rejected(NamedTuple):
-    reason: str
-
-
-class LinkUp(NamedTuple):
-    session: int
-
-
-class LinkDown(NamedTuple):
-    reason: str
-
-
-Event = Union[StateReceived, ErrorsReceived, PeerHello, PeerSession, PeerBye, Rejected, LinkUp, LinkDown]
 
 
 # -- link state machine -------------------------------------------------------------
@@ -285,11 +249,11 @@ class Endpoint:
         if mtype == STATE:
             state = MasterState(seq, t_send, (d[6], d[7], d[8]), (d[9], d[10], d[11]), (d[12], d[13], d[14]),
                                 (d[15], d[16], d[17]), (d[18], d[19], d[20]))
-            events.append(_new(StateReceived, (state, now - t_send)))
+            events.append(StateReceived(state, now - t_send))
         else:
             errors = SlaveErrors(seq, t_send, answers, (d[6], d[7], d[8]), (d[9], d[10], d[11]),
                                  (d[12], d[13], d[14]), d[15], (d[16], d[17], d[18]), (d[19], d[20], d[21]))
-            events.append(_new(ErrorsReceived, (errors, now - t_send)))
+            events.append(ErrorsReceived(errors, now - t_send))
         return events
 
     def _new_peer_session(self, session: int, now: float) -> PeerSession:
@@ -323,7 +287,9 @@ class Endpoint:
         """Sliding anti-replay window: newest accepted; inside the window once; older refused."""
         top = self.peer_seq
         if seq == top + 1:  # the usual case
-            self._window = ((self._window << 1) | 1) & WINDOW_MASK
+            w = self._window
+            if w != WINDOW_MASK:  # (a full window stays full: 64 bits are a Python int, not a C one)
+                self._window = ((w << 1) | 1) & WINDOW_MASK
             self.peer_seq = seq
             self._t_seq = now
             return None

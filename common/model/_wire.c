@@ -26,7 +26,22 @@ typedef struct {
     double f;     /* K_F32, K_F64 */
 } elem;
 
-static uint64_t be(const unsigned char *p, int n) {
+/* an 8-byte load swapped in one instruction where the host is little-endian (a double or
+ * a 64-bit int: most of a datagram), else byte by byte */
+static inline uint64_t be64(const unsigned char *p) {
+#if defined(__GNUC__) && defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    uint64_t v;
+    memcpy(&v, p, 8);
+    return __builtin_bswap64(v);
+#else
+    uint64_t v = 0;
+    for (int j = 0; j < 8; j++) v = (v << 8) | p[j];
+    return v;
+#endif
+}
+
+static inline uint64_t be(const unsigned char *p, int n) {
+    if (n == 8) return be64(p);
     uint64_t v = 0;
     for (int j = 0; j < n; j++) v = (v << 8) | p[j];
     return v;
@@ -72,7 +87,7 @@ static int parse(const unsigned char *b, Py_ssize_t len, elem *e, int *count) {
         } else if (m == 0xcb) {
             size = 9;
             if (pos + size > len) return -1;
-            uint64_t raw = be(b + pos + 1, 8);
+            uint64_t raw = be64(b + pos + 1);
             double d;
             memcpy(&d, &raw, 8);
             x->k = K_F64; x->f = d;
@@ -192,8 +207,8 @@ static void crc_init(void) {
             crc_table[t][i] = (crc_table[t - 1][i] >> 8) ^ crc_table[0][crc_table[t - 1][i] & 0xFF];
 }
 
-static uint32_t crc32_of(const unsigned char *b, Py_ssize_t n) {
-    uint32_t c = 0xFFFFFFFFu;
+/* the table-driven steps from the state c (not inverted at either end) */
+static uint32_t crc32_tables(uint32_t c, const unsigned char *b, Py_ssize_t n) {
     while (n >= 8) {
         uint32_t lo = c ^ ((uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16 | (uint32_t)b[3] << 24);
         uint32_t hi = (uint32_t)b[4] | (uint32_t)b[5] << 8 | (uint32_t)b[6] << 16 | (uint32_t)b[7] << 24;
@@ -204,7 +219,118 @@ static uint32_t crc32_of(const unsigned char *b, Py_ssize_t n) {
         n -= 8;
     }
     while (n-- > 0) c = crc_table[0][(c ^ *b++) & 0xFF] ^ (c >> 8);
-    return c ^ 0xFFFFFFFFu;
+    return c;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+/* Carry-less multiplication (Gopal et al., "Fast CRC Computation for Generic Polynomials
+ * Using PCLMULQDQ Instruction", Intel white paper 323102, 2009): the state folded over 64
+ * bytes a step by multiplications modulo the polynomial, then reduced to 32 bits by
+ * Barrett's method.  The constants are those of that paper for the bit-reflected CRC-32
+ * (0xEDB88320), as zlib-ng and Chromium's zlib use them: x^(4*128+32) and x^(4*128-32)
+ * mod P, then x^(128+32) and x^(128-32), x^64, and mu = floor(x^64 / P) with P itself.
+ * A datagram's 176 bytes in some 20 ns against 110 ns by the tables (8 % of a virtual
+ * run's time was these CRCs).  len >= 64 and a multiple of 16; the state in and out is
+ * the tables' (not inverted). */
+#include <immintrin.h>
+
+__attribute__((target("pclmul,sse4.1")))
+static uint32_t crc32_clmul(uint32_t crc, const unsigned char *buf, Py_ssize_t len) {
+    const __m128i k1k2 = _mm_set_epi64x(0x01c6e41596LL, 0x0154442bd4LL);
+    const __m128i k3k4 = _mm_set_epi64x(0x00ccaa009eLL, 0x01751997d0LL);
+    const __m128i k5k0 = _mm_set_epi64x(0, 0x0163cd6124LL);
+    const __m128i poly = _mm_set_epi64x(0x01f7011641LL, 0x01db710641LL);
+    const __m128i low32 = _mm_setr_epi32(~0, 0, ~0, 0);
+    __m128i x1 = _mm_loadu_si128((const __m128i *)(buf + 0x00));
+    __m128i x2 = _mm_loadu_si128((const __m128i *)(buf + 0x10));
+    __m128i x3 = _mm_loadu_si128((const __m128i *)(buf + 0x20));
+    __m128i x4 = _mm_loadu_si128((const __m128i *)(buf + 0x30));
+    __m128i x5;
+    x1 = _mm_xor_si128(x1, _mm_cvtsi32_si128((int)crc));
+    buf += 64;
+    len -= 64;
+    while (len >= 64) {  /* four lanes of 128 bits, each folded over 512 bits */
+        __m128i x5 = _mm_clmulepi64_si128(x1, k1k2, 0x00), x6 = _mm_clmulepi64_si128(x2, k1k2, 0x00);
+        __m128i x7 = _mm_clmulepi64_si128(x3, k1k2, 0x00), x8 = _mm_clmulepi64_si128(x4, k1k2, 0x00);
+        x1 = _mm_clmulepi64_si128(x1, k1k2, 0x11);
+        x2 = _mm_clmulepi64_si128(x2, k1k2, 0x11);
+        x3 = _mm_clmulepi64_si128(x3, k1k2, 0x11);
+        x4 = _mm_clmulepi64_si128(x4, k1k2, 0x11);
+        x1 = _mm_xor_si128(_mm_xor_si128(x1, x5), _mm_loadu_si128((const __m128i *)(buf + 0x00)));
+        x2 = _mm_xor_si128(_mm_xor_si128(x2, x6), _mm_loadu_si128((const __m128i *)(buf + 0x10)));
+        x3 = _mm_xor_si128(_mm_xor_si128(x3, x7), _mm_loadu_si128((const __m128i *)(buf + 0x20)));
+        x4 = _mm_xor_si128(_mm_xor_si128(x4, x8), _mm_loadu_si128((const __m128i *)(buf + 0x30)));
+        buf += 64;
+        len -= 64;
+    }
+    /* the four lanes into one, over 128 bits each */
+    x5 = _mm_clmulepi64_si128(x1, k3k4, 0x00);
+    x1 = _mm_xor_si128(_mm_xor_si128(_mm_clmulepi64_si128(x1, k3k4, 0x11), x2), x5);
+    x5 = _mm_clmulepi64_si128(x1, k3k4, 0x00);
+    x1 = _mm_xor_si128(_mm_xor_si128(_mm_clmulepi64_si128(x1, k3k4, 0x11), x3), x5);
+    x5 = _mm_clmulepi64_si128(x1, k3k4, 0x00);
+    x1 = _mm_xor_si128(_mm_xor_si128(_mm_clmulepi64_si128(x1, k3k4, 0x11), x4), x5);
+    while (len >= 16) {  /* what is left, 128 bits at a time */
+        x5 = _mm_clmulepi64_si128(x1, k3k4, 0x00);
+        x1 = _mm_xor_si128(_mm_xor_si128(_mm_clmulepi64_si128(x1, k3k4, 0x11),
+                                         _mm_loadu_si128((const __m128i *)buf)), x5);
+        buf += 16;
+        len -= 16;
+    }
+    /* 128 bits to 64 */
+    x2 = _mm_clmulepi64_si128(x1, k3k4, 0x10);
+    x1 = _mm_xor_si128(_mm_srli_si128(x1, 8), x2);
+    x2 = _mm_srli_si128(x1, 4);
+    x1 = _mm_xor_si128(_mm_clmulepi64_si128(_mm_and_si128(x1, low32), k5k0, 0x00), x2);
+    /* Barrett's reduction to 32 bits */
+    x2 = _mm_clmulepi64_si128(_mm_and_si128(x1, low32), poly, 0x10);
+    x2 = _mm_clmulepi64_si128(_mm_and_si128(x2, low32), poly, 0x00);
+    x1 = _mm_xor_si128(x1, x2);
+    return (uint32_t)_mm_extract_epi32(x1, 1);
+}
+
+static int have_clmul;  /* set once by crc_init: the CPU has PCLMULQDQ and SSE4.1 */
+#define CRC_SIMD_MIN 64
+#endif
+
+static uint32_t crc32_of(const unsigned char *b, Py_ssize_t n) {
+    uint32_t c = 0xFFFFFFFFu;
+#ifdef CRC_SIMD_MIN
+    if (have_clmul && n >= CRC_SIMD_MIN) {
+        Py_ssize_t chunk = n & ~(Py_ssize_t)15;
+        c = crc32_clmul(c, b, chunk);
+        b += chunk;
+        n -= chunk;
+    }
+#endif
+    return crc32_tables(c, b, n) ^ 0xFFFFFFFFu;
+}
+
+/* crc32(data, simd=True): the CRC-32 of data as zlib.crc32 computes it, by the carry-less
+ * multiplication where the CPU has it and simd is true, else by the tables (tests hold both
+ * to zlib over random data of every length) */
+static PyObject *crc32_py(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 1 || nargs > 2 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "crc32(data: bytes, simd: bool = True)");
+        return NULL;
+    }
+    const unsigned char *b = (const unsigned char *)PyBytes_AS_STRING(args[0]);
+    Py_ssize_t n = PyBytes_GET_SIZE(args[0]);
+    int simd = nargs < 2 ? 1 : PyObject_IsTrue(args[1]);
+    if (simd < 0) return NULL;
+    if (simd) return PyLong_FromUnsignedLong(crc32_of(b, n));
+    return PyLong_FromUnsignedLong(crc32_tables(0xFFFFFFFFu, b, n) ^ 0xFFFFFFFFu);
+}
+
+static PyObject *crc32_simd_py(PyObject *self, PyObject *unused) {
+    (void)self;
+    (void)unused;
+#ifdef CRC_SIMD_MIN
+    return PyBool_FromLong(have_clmul);
+#else
+    Py_RETURN_FALSE;
+#endif
 }
 
 static PyObject *decode_sealed(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
@@ -232,7 +358,14 @@ static inline unsigned char *put_be(unsigned char *o, unsigned char tag, uint64_
 static inline unsigned char *put_double(unsigned char *o, double d) {
     uint64_t raw;
     memcpy(&raw, &d, 8);
+#if defined(__GNUC__) && defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    *o++ = 0xcb;
+    raw = __builtin_bswap64(raw);
+    memcpy(o, &raw, 8);
+    return o + 8;
+#else
     return put_be(o, 0xcb, raw, 8);
+#endif
 }
 
 /* an int as msgpack packs it: the shortest form, unsigned forms for non-negative values;
@@ -323,6 +456,9 @@ static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 }
 
 static PyMethodDef methods[] = {
+    {"crc32", (PyCFunction)(void (*)(void))crc32_py, METH_FASTCALL,
+     "crc32(data, simd=True): zlib.crc32(data), by the datagrams' own routine"},
+    {"crc32_simd", crc32_simd_py, METH_NOARGS, "crc32_simd(): True where the CRC runs by carry-less multiplication"},
     {"decode", (PyCFunction)(void (*)(void))decode, METH_FASTCALL,
      "decode(body, bounds): tuple, reason, or None (outside the plain grammar)"},
     {"decode_sealed", (PyCFunction)(void (*)(void))decode_sealed, METH_FASTCALL,
@@ -336,5 +472,9 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_wire", NULL, -1, me
 
 PyMODINIT_FUNC PyInit__wire(void) {
     crc_init();
+#ifdef CRC_SIMD_MIN
+    __builtin_cpu_init();
+    have_clmul = __builtin_cpu_supports("pclmul") && __builtin_cpu_supports("sse4.1");
+#endif
     return PyModule_Create(&module);
 }

@@ -11,7 +11,7 @@ import math
 import struct
 from array import array
 from dataclasses import dataclass
-from typing import Any, Protocol, Sequence
+from typing import Any, Final, Protocol, Sequence
 
 from ...model import kernels
 from ...model.dynamics import LINK_1, LINK_2, OmniParameters, gravity3, tip_jacobian
@@ -19,6 +19,7 @@ from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
 _plant: Any = kernels.plant  # the module, or None where it was not built
+_hand_torque: Final[Any] = _plant.hand_torque if _plant is not None else None  # bound once (no lookup per call)
 
 
 class Environment(Protocol):
@@ -214,7 +215,7 @@ class Operator:
             j = 6 * i
             dt = t - i * self.resample_s
             if self._spec is not None:  # the arithmetic below, compiled (common/_plant.c)
-                self._held = _plant.hand_torque(self._spec, tab, j, dt, q, qd)
+                self._held = _hand_torque(self._spec, tab, j, dt, q, qd)
                 return self._held
             r1, r2, r3, rd1, rd2, rd3 = tab[j], tab[j + 1], tab[j + 2], tab[j + 3], tab[j + 4], tab[j + 5]
         else:

@@ -36,6 +36,8 @@ from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
 _plant: Final[Any] = kernels.plant  # the module, or None where it was not built
+# its step, bound once: a call through the module is a lookup in its dictionary every time
+_integrate_c: Final[Any] = _plant.integrate if _plant is not None else None
 _ZERO: Final = (0.0, 0.0, 0.0)
 # enum members read every tick, held in C statics (compiled, Lifecycle.ACTIVE is a lookup
 # in the class's dict each time)
@@ -161,7 +163,7 @@ class SimulatedOmni(Device):
         """
         params = self._compiled
         if n <= 0:
-            return _plant.integrate(params, self.q, self.qd, 0, self.h, self._tau, _ZERO, self.t, self.quantum)[6]
+            return _integrate_c(params, self.q, self.qd, 0, self.h, self._tau, _ZERO, self.t, self.quantum)[6]
         hand = self._hand
         if hand is not None:
             # the hand is sampled once per control tick, exactly as in the Python step
@@ -169,7 +171,7 @@ class SimulatedOmni(Device):
             while True:  # normally once: n is substeps at the control rate
                 chunk = n if n < substeps else substeps
                 ext = hand.torque(self.t - self.t_origin, self.q, self.qd)
-                out = _plant.integrate(params, self.q, self.qd, chunk, self.h, self._tau, ext, self.t, self.quantum)
+                out = _integrate_c(params, self.q, self.qd, chunk, self.h, self._tau, ext, self.t, self.quantum)
                 self.t = out[0]
                 n -= chunk
                 if n <= 0:
@@ -177,7 +179,7 @@ class SimulatedOmni(Device):
             self.env_torque = ext
             self.at_stop = out[2] != 0
             return out[6]
-        out = _plant.integrate(params, self.q, self.qd, n, self.h, self._tau, _ZERO, self.t, self.quantum)
+        out = _integrate_c(params, self.q, self.qd, n, self.h, self._tau, _ZERO, self.t, self.quantum)
         self.t = out[0]
         self.at_stop = out[2] != 0
         obstacles = self._obstacles  # (the compiled step runs without an environment or with these)
