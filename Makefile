@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 
 # the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours): an edit
 # rebuilds them; until then they run from their source, with a warning
-COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/hal/device.py common/model/compiled.py
+COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
 
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
 	$(PYTHON) -m venv $(VENV)

@@ -101,3 +101,31 @@ def test_a_format_or_a_buffer_it_cannot_take_is_a_clear_error(formats, data, mes
 def test_the_wrapper_names_a_shape_that_does_not_fit_the_formats():
     with pytest.raises(ValueError, match="3 formats"):
         format_rows(np.zeros((2, 4)), ("%.6f",) * 3)
+
+
+def test_append_row_writes_the_bytes_of_struct_pack_and_refuses_without_a_change():
+    """The virtual runner's per-tick row (append_row) is ``rows += struct.pack("%dd" % n, *values)``
+    byte for byte: floats of every kind, ints and bools; a value that is not a number is
+    refused (TypeError) before anything is appended, and so is a bytearray's stand-in."""
+    from common.experiments.virtual import _append_struct
+    values = _doubles(11, 40).tolist()
+    rnd = np.random.default_rng(3)
+    a, b = bytearray(b"head"), bytearray(b"head")
+    for i in range(0, len(values) - 27, 27):
+        row = values[i:i + 27]
+        row[20], row[21], row[22] = bool(rnd.integers(2)), int(rnd.integers(-5, 5)), True
+        kernels.tracefmt.append_row(a, *row)
+        _append_struct(b, *row)
+        assert a == b
+    first = np.frombuffer(bytes(a[4:4 + 8 * 27]), dtype=np.float64)
+    assert first[:20].tobytes() == struct.pack("20d", *values[:20]) and 0.0 <= first[20] <= 1.0 and first[22] == 1.0
+    before = bytes(a)
+    with pytest.raises(TypeError):
+        kernels.tracefmt.append_row(a, 1.0, "2.0", 3.0)
+    with pytest.raises(TypeError):
+        kernels.tracefmt.append_row(bytes(8), 1.0)
+    with pytest.raises(ValueError):
+        kernels.tracefmt.append_row(a, *([0.0] * 65))
+    assert bytes(a) == before
+    kernels.tracefmt.append_row(a)  # no values: nothing appended
+    assert bytes(a) == before

@@ -7,7 +7,7 @@ slave->master line).  Every message goes through the endpoints' encoder and deco
 
 This is the loop of ``common.experiments.virtual`` moved into the compiled group (the
 interpreter spent some 15 % of a run on the loop itself): ``run`` ticks a span and appends
-one trace row per tick, packed by the caller's ``struct`` (the trace's layout is the
+one trace row per tick, appended by the caller's function (the trace's layout is the
 caller's, ``TRACE_COLUMNS`` and ``EXTRA_COLUMNS``).  The caller keeps what a run needs
 between spans (the rows it hands on, the progress bar, a probe).
 """
@@ -59,11 +59,11 @@ class Lockstep:
                     continue
             side.receive_datagram(d, t)
 
-    def run(self, start: int, stop: int, rows: bytearray, pack: Callable[..., bytes],
-            extra: bytearray | None = None, xpack: Callable[..., bytes] | None = None) -> None:
-        """Ticks ``start`` to ``stop - 1``; after each, its trace row appended to ``rows`` by
-        ``pack`` (``TRACE_COLUMNS``) and, with ``extra``, its extra row by ``xpack``
-        (``EXTRA_COLUMNS``)."""
+    def run(self, start: int, stop: int, rows: bytearray, append: Callable[..., None],
+            extra: bytearray | None = None) -> None:
+        """Ticks ``start`` to ``stop - 1``; after each, its trace row (``TRACE_COLUMNS``)
+        appended to ``rows`` by ``append(rows, *values)`` (float64 each) and, with ``extra``,
+        its extra row (``EXTRA_COLUMNS``) to ``extra`` by the same ``append``."""
         period = self.period
         mcore, score = self.master.mcore, self.slave.score
         mdev, sdev = self.mdev, self.sdev
@@ -75,10 +75,10 @@ class Lockstep:
             ta, th = sdev.applied, mdev.applied
             env = sdev.env_torque
             mask = sdev.contact_mask
-            rows += pack(t, qm[0], qm[1], qm[2], qs[0], qs[1], qs[2], em[0], em[1], em[2], es[0], es[1], es[2],
-                         ta[0], ta[1], ta[2], th[0], th[1], th[2], mask != 0, mcore.latest is not None, mask,
-                         mcore.observer.total(), score.observer.total(), env[0], env[1], env[2])
-            if extra is not None and xpack is not None:
+            append(rows, t, qm[0], qm[1], qm[2], qs[0], qs[1], qs[2], em[0], em[1], em[2], es[0], es[1], es[2],
+                   ta[0], ta[1], ta[2], th[0], th[1], th[2], mask != 0, mcore.latest is not None, mask,
+                   mcore.observer.total(), score.observer.total(), env[0], env[1], env[2])
+            if extra is not None:
                 vm, vs = mcore.last[1], score.last[1]
-                extra += xpack(vm[0], vm[1], vm[2], vs[0], vs[1], vs[2], int(mcore.mode), int(score.mode),
-                               self.slave.link_ok, self.slave.faults)
+                append(extra, vm[0], vm[1], vm[2], vs[0], vs[1], vs[2], int(mcore.mode), int(score.mode),
+                       self.slave.link_ok, self.slave.faults)

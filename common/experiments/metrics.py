@@ -2,23 +2,32 @@
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 
-from ..model.dynamics import gravity3
+from ..model.rows import gravity3_rows, tip_positions
 from .trace import COL
 
 JOINTS = (0, 1, 2)
 
 
-def _per_row(f, *columns) -> np.ndarray:
-    """``f(*row)`` (three floats) of every row of the columns, as an (n, 3) array: the model's
-    own scalar function, row by row, without a tuple per row to convert (a third of the time)."""
-    n = len(columns[-1])
-    values = itertools.chain.from_iterable(map(f, *[c.tolist() if isinstance(c, np.ndarray) else c for c in columns]))
-    return np.fromiter(values, float, count=3 * n).reshape(n, 3)
+def _rows(values: list[float]) -> np.ndarray:
+    """A model function's values at every row (``common.model.rows``: the model's own scalar
+    function in one compiled loop), as an (n, 3) array."""
+    return np.array(values, dtype=float).reshape(-1, 3)
+
+
+def _window(t: np.ndarray, a: float, b: float, ordered: bool) -> slice | np.ndarray:
+    """The rows with a <= t < b: a slice where t is in order (a virtual run's always is:
+    two binary searches, where a mask compares every row), else the mask."""
+    if ordered:
+        return slice(int(np.searchsorted(t, a, "left")), int(np.searchsorted(t, b, "left")))
+    return (t >= a) & (t < b)
+
+
+def _in_order(t: np.ndarray) -> bool:
+    return t.size < 2 or bool((t[1:] >= t[:-1]).all())
 
 
 def intervals(mask: np.ndarray, t: np.ndarray, merge_gap_s: float = 0.0) -> list[tuple[float, float]]:
@@ -41,11 +50,13 @@ def intervals(mask: np.ndarray, t: np.ndarray, merge_gap_s: float = 0.0) -> list
     return [(a, b) for a, b in out]
 
 
-def threshold_episodes(t: np.ndarray, e: np.ndarray, eps: float, merge_gap_s: float) -> list[dict]:
+def threshold_episodes(t: np.ndarray, e: np.ndarray, eps: float, merge_gap_s: float,
+                       ordered: bool | None = None) -> list[dict]:
     """Episodes where |e| >= eps, with t_e: time from passing the threshold to falling back under it."""
+    ordered = _in_order(t) if ordered is None else ordered
     eps_ = intervals(np.abs(e) >= eps, t, merge_gap_s)
     return [{"start_s": round(a, 6), "end_s": round(b, 6), "t_e_s": round(b - a, 6),
-             "peak_error_deg": round(float(np.degrees(np.max(np.abs(e[(t >= a) & (t < b)])))), 4)}
+             "peak_error_deg": round(float(np.degrees(np.max(np.abs(e[_window(t, a, b, ordered)])))), 4)}
             for a, b in eps_]
 
 
@@ -72,8 +83,9 @@ def summarize(t: np.ndarray, e_m: np.ndarray, tau_h: np.ndarray, contact: np.nda
     # "free" keeps a guard band around each contact: the slave bounces off a
     # surface for a few ms while the error it carries is still that of contact
     near = c_at_slave.copy()
+    ordered = _in_order(t)
     for a, b in intervals(c_at_slave, t, merge_gap_s):
-        near[(t >= a - merge_gap_s) & (t < b + merge_gap_s)] = True
+        near[_window(t, a - merge_gap_s, b + merge_gap_s, ordered)] = True
     after = t >= startup_s
     out: dict = {"joints": {}, "contacts": [
         {"start_s": round(a, 6), "end_s": round(b, 6)} for a, b in intervals(c, t, merge_gap_s)]}
@@ -85,7 +97,7 @@ def summarize(t: np.ndarray, e_m: np.ndarray, tau_h: np.ndarray, contact: np.nda
             "threshold_deg": round(math.degrees(thresholds[j]), 4),
             "free": _stats(ej[free]),
             "contact": _stats(ej[touch]),
-            "episodes": threshold_episodes(t, ej, thresholds[j], merge_gap_s),
+            "episodes": threshold_episodes(t, ej, thresholds[j], merge_gap_s, ordered),
             "tau_h_nonzero_ticks": int(np.count_nonzero(tau_h[:, j])),
             "tau_h_free_nonzero_ticks": int(np.count_nonzero(tau_h[free, j])),
             "tau_h_max_abs_nm": round(float(np.max(np.abs(tau_h[:, j]))) if len(t) else 0.0, 6),
@@ -102,7 +114,6 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     contact (rms and max, N*m); ``saturated_fraction``: of the contact ticks, those with a
     slave torque at its limit (a limit cycle spends its time there); ``contact_s`` in all.
     """
-    from ..model.dynamics import tip_position  # (the model layer: no cycle)
 
     t, qs = trace[:, 0], trace[:, 4:7]
     contact = trace[:, 19] > 0.5
@@ -114,7 +125,7 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     near[1:] |= contact[:-1]
     near[:-1] |= contact[1:]
     sponges = [ob for ob in obstacles if hasattr(ob, "normal")]
-    tips = _per_row(tip_position, *qs[near].T) if sponges and near.any() else None
+    tips = _rows(tip_positions(*qs[near].T.tolist())) if sponges and near.any() else None
     for ob in sponges:
         if tips is not None:
             depth = -((tips - np.asarray(ob.point)) @ np.asarray(ob.normal))
@@ -126,11 +137,12 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     if contact.sum() > 1:
         both = contact[1:] & contact[:-1]
         for name, cols in (("slave", slice(13, 16)), ("master", slice(16, 19))):
-            d = np.abs(np.diff(trace[:, cols], axis=0))[both]
+            x = trace[:, cols]
+            d = np.abs(x[1:][both] - x[:-1][both])  # (np.diff's values, at the contact rows only)
             out[f"chatter_{name}_nm"] = {"rms": round(float(np.sqrt((d ** 2).mean())), 5) if d.size else 0.0,
                                          "max": round(float(d.max()), 5) if d.size else 0.0}
-        sat = (np.abs(trace[:, 13:16]) >= torque_limit - 1e-6).any(axis=1)
-        out["saturated_fraction"] = round(float(sat[contact].mean()), 4)
+        sat = (np.abs(trace[contact, 13:16]) >= torque_limit - 1e-6).any(axis=1)  # (the contact rows only)
+        out["saturated_fraction"] = round(float(sat.mean()), 4)
     return out
 
 
@@ -147,7 +159,9 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     the run ends at rest after its last contact.
     """
     def cols(prefix):
-        return trace[:, [COL[f"{prefix}{j}"] for j in (1, 2, 3)]]
+        first = COL[f"{prefix}1"]
+        assert COL[f"{prefix}3"] == first + 2  # side by side in TRACE_COLUMNS: a view, not a copy
+        return trace[:, first:first + 3]
     t = trace[:, COL["t"]]
     qm, qs, tau_h, env = cols("q_m"), cols("q_s"), cols("tau_h"), cols("tau_env")
     energy_m, energy_s = trace[:, COL["energy_m"]], trace[:, COL["energy_s"]]
@@ -167,7 +181,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     sel = c_then & after
     if sel.sum() > 10:
         # what the operator feels: tau_h beyond N̂(θm), the model's one definition, at the rows used
-        g = _per_row(gravity3, itertools.repeat(k), *qm[sel, 1:3].T)
+        g = _rows(gravity3_rows(tuple(k), *qm[sel, 1:3].T.tolist()))
         e, f = env_then[sel], tau_h[sel] - g
         norm = float(np.sqrt((e ** 2).sum(axis=1).mean()))
         misfit = float(np.sqrt(((f - e) ** 2).sum(axis=1).mean()))

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..core.delay import DelayLine
 from ..core.lockstep import Lockstep
-from ..model import compiled
+from ..model import compiled, kernels
 from ..core.protocol import Endpoint
 from ..settings.build import build_device, build_side
 from ..settings.network import read_net
@@ -56,6 +56,15 @@ def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
     return Endpoint(cfg.role, session=MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION,
                     link_timeout_s=net.link_timeout_ms / 1000.0, max_age_s=delay_s + 0.05,
                     hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
+
+
+def _append_struct(rows: bytearray, *values: float) -> None:
+    """``append_row`` where its C kernel was not built: the same bytes, by ``struct``."""
+    rows += struct.pack("%dd" % len(values), *values)
+
+
+# a tick's trace row, appended in the loop (common/model/_tracefmt.c, else struct)
+append_row = kernels.tracefmt.append_row if kernels.tracefmt is not None else _append_struct
 
 
 def _hand_on(on_rows, rows: bytearray, start: int) -> None:
@@ -107,9 +116,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
 
     rows = bytearray()
     sent = 0  # bytes of rows handed to on_rows
-    pack = struct.Struct("%dd" % len(TRACE_COLUMNS)).pack
     xrows = bytearray() if extra else None
-    xpack = struct.Struct("%dd" % len(EXTRA_COLUMNS)).pack
     wall0 = time.perf_counter()
     bar = None
     if progress:  # on a terminal only (the caller decides): simulated seconds, with the rate
@@ -130,7 +137,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         span = 1 if probe is not None else 4096
         for i0 in range(0, n, span):
             i1 = min(n, i0 + span)
-            lock.run(i0, i1, rows, pack, xrows, xpack)
+            lock.run(i0, i1, rows, append_row, xrows)
             if probe is not None:
                 probe(i0 * dt, master, slave)
             if (i1 & 4095) == 0 and i1 < n:
@@ -151,6 +158,9 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         bar.refresh()
         bar.close()
     wall = time.perf_counter() - wall0
+    # (append_row takes any number of values: a row of another length is caught here)
+    if len(rows) != 8 * n * len(TRACE_COLUMNS) or (xrows is not None and len(xrows) != 8 * n * len(EXTRA_COLUMNS)):
+        raise AssertionError(f"the lockstep's rows do not match TRACE_COLUMNS/EXTRA_COLUMNS: {len(rows)} bytes")
     rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS))  # (rows is not changed again)
     summary = summarize(rec[:, 0], rec[:, 7:10], rec[:, 16:19], rec[:, 19],
                         master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)

@@ -340,7 +340,42 @@ done:
     return result;
 }
 
+/* append_row(rows: bytearray, *values): the values as float64 (native byte order) at the end
+ * of rows, what rows += struct.pack("%dd" % len(values), *values) does, without the struct's
+ * format and the bytes object between: the virtual runner's trace row, every tick (its
+ * struct took 2 % of a run).  Floats, ints and bools, as the struct takes them. */
+static PyObject *append_row(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs < 1 || !PyByteArray_CheckExact(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "append_row(rows: bytearray, *values)");
+        return NULL;
+    }
+    PyObject *rows = args[0];
+    Py_ssize_t n = nargs - 1, at = PyByteArray_GET_SIZE(rows);
+    double v[64];
+    if (n > 64) {
+        PyErr_SetString(PyExc_ValueError, "append_row: at most 64 values");
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {  /* all converted before rows changes: an error leaves it as it was */
+        PyObject *x = args[i + 1];
+        if (PyFloat_CheckExact(x)) v[i] = PyFloat_AS_DOUBLE(x);
+        else if (PyLong_Check(x) || PyFloat_Check(x)) {
+            v[i] = PyFloat_AsDouble(x);
+            if (v[i] == -1.0 && PyErr_Occurred()) return NULL;
+        } else {
+            PyErr_Format(PyExc_TypeError, "append_row: value %zd is a %.100s, not a number", i, Py_TYPE(x)->tp_name);
+            return NULL;
+        }
+    }
+    if (PyByteArray_Resize(rows, at + n * (Py_ssize_t)sizeof(double)) < 0) return NULL;
+    memcpy(PyByteArray_AS_STRING(rows) + at, v, (size_t)n * sizeof(double));
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef METHODS[] = {
+    {"append_row", (PyCFunction)(void (*)(void))append_row, METH_FASTCALL,
+     "append_row(rows: bytearray, *values): the values as float64 at the end of rows"},
     {"format_rows", format_rows, METH_VARARGS,
      "format_rows(data, formats) -> bytes: rows of float64 (one column per format: '%.Nf', "
      "'%.Ng' or '%d') as CSV lines, the bytes np.savetxt(fmt=formats, delimiter=',') writes."},

@@ -2,7 +2,8 @@
 
 ``setup.py`` compiles the modules every tick runs (``MODULES``: the model's scalar
 kernels, the device base, the cores, the protocol, the delay line, the simulated device
-and operator) with mypyc where mypyc is installed,
+and operator; and the model's loops over a trace's rows, for the metrics) with mypyc
+where mypyc is installed,
 which ``make`` sees to.  mypyc compiles the very source the daemons and the virtual runner
 import, type annotations included: there is no second implementation to keep in step,
 and the same code runs in Python where nothing was built.  The build writes
@@ -32,7 +33,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent  # where the package ``common`` is
 MANIFEST = HERE / "_compiled.json"
-MODULES = ("common.model.dynamics", "common.hal.device", "common.core.control", "common.core.cores", "common.core.coupling", "common.core.delay",
+MODULES = ("common.model.dynamics", "common.model.rows", "common.hal.device", "common.core.control", "common.core.cores", "common.core.coupling", "common.core.delay",
            "common.core.estimation", "common.core.events", "common.core.lockstep", "common.core.messages", "common.core.protocol", "common.core.safety",
            "common.core.schemes", "common.core.side", "common.core.wire", "common.hal.sim.environment",
            "common.hal.sim.motion", "common.hal.sim.operator", "common.hal.sim.plant")

@@ -19,6 +19,7 @@ from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
 _plant: Any = kernels.plant  # the module, or None where it was not built
+TABLE_BLOCK: Final = 2048  # samples of the operator's script evaluated at a time
 _hand_torque: Final[Any] = _plant.hand_torque if _plant is not None else None  # bound once (no lookup per call)
 
 
@@ -191,8 +192,17 @@ class Operator:
         if duration_s is not None:
             import numpy as np
             n = int(duration_s / resample_s) + 2
-            qs, qds = motion.evaluate_many(np.arange(n, dtype=float) * resample_s)
-            self._table = array("d", np.hstack((qs, qds)).tobytes())
+            self._table = array("d", bytes(48 * n))
+            rows = np.frombuffer(self._table, dtype=float).reshape(n, 6)  # the array's own memory
+            # in blocks: numpy's temporaries for the whole span (0.6 MB each, some 60 of them)
+            # were fresh pages every time, two thirds of the 25 ms this took; a block's stay in
+            # the cache and in the heap (the values are the same, element by element)
+            for a in range(0, n, TABLE_BLOCK):
+                b = min(n, a + TABLE_BLOCK)
+                qs, qds = motion.evaluate_many(np.arange(a, b, dtype=float) * resample_s)
+                rows[a:b, :3] = qs
+                rows[a:b, 3:] = qds
+            del rows  # (the array stays resizable)
             self._samples = n
         self._t_ref = -math.inf
         self._held: Vec3 = (0.0, 0.0, 0.0)
