@@ -155,3 +155,24 @@ def test_cli_writes_trace_and_summary(tmp_path):
     assert s["delay_ms_each_way"] == 500.0
     for j in (1, 2, 3):
         assert {"free", "contact", "episodes"} <= set(s["joints"][f"joint{j}"])
+
+
+def test_the_summary_is_the_same_whether_time_is_searched_or_masked(runs):
+    """The metrics' windows (contacts, threshold episodes) are slices found by binary search
+    where the time column is in order, and masks where it is not: both give the same summary
+    of the same run, and the episodes of one error the same list."""
+    from common.experiments import metrics
+    tr = runs[("paper", 500.0)].trace
+    t, e = tr[:, 0], tr[:, COL["e_m1"]]
+    for eps in (np.radians(1.0), np.radians(3.0)):
+        assert metrics.threshold_episodes(t, e, eps, 0.25, True) == metrics.threshold_episodes(t, e, eps, 0.25, False)
+    args = (tr[:, 0], tr[:, 7:10], tr[:, 16:19], tr[:, 19], MASTER.thresholds.eps, 0.0, 1.0)
+    searched = metrics.summarize(*args)
+    real = metrics._in_order
+    try:
+        metrics._in_order = lambda t: False
+        masked = metrics.summarize(*args)
+    finally:
+        metrics._in_order = real
+    assert searched == masked and searched["contacts"] and any(j["episodes"] for j in searched["joints"].values())
+    assert not metrics._in_order(t[::-1])
