@@ -22,6 +22,10 @@ $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c 
 	@# builds cannot hide behind its old library (the check below then names it)
 	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/model/_tracefmt.*.so common/hal/_hdservo.*.so
 	$(PY) -m pip install --quiet -e '.[test,sweep]'
+	@# the project's bytecode written once: where PYTHONDONTWRITEBYTECODE is set (as on this
+	@# project's machines) every command would compile its modules again, some 20 ms a start
+	@# (Python still checks each file's time stamp: an edited module is compiled afresh)
+	$(PY) -m compileall -q common master slave
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
 	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
