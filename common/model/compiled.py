@@ -22,7 +22,6 @@ purpose (tests compare the two).
 from __future__ import annotations
 
 import hashlib
-import importlib.abc
 import importlib.machinery
 import importlib.util
 import json
@@ -53,8 +52,11 @@ def digest(module: str) -> str:
     return hashlib.sha256(source_path(module).read_bytes()).hexdigest()
 
 
-class _SourceFirst(importlib.abc.MetaPathFinder):
-    """Finds the group's modules as their .py files, ahead of the extension modules beside them."""
+class _SourceFirst:
+    """Finds the group's modules as their .py files, ahead of the extension modules beside them.
+
+    (A meta path finder is any object with ``find_spec``: importlib.abc's base class, which
+    brings importlib.resources with it, cost every command some 10 ms of start-up.)"""
 
     def find_spec(self, fullname, path=None, target=None):
         if fullname in MODULES:
