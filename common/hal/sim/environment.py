@@ -195,8 +195,8 @@ class Operator:
             self._table = array("d", bytes(48 * n))
             rows = np.frombuffer(self._table, dtype=float).reshape(n, 6)  # the array's own memory
             # in blocks: numpy's temporaries for the whole span (0.6 MB each, some 60 of them)
-            # were fresh pages every time, two thirds of the 25 ms this took; a block's stay in
-            # the cache and in the heap (the values are the same, element by element)
+            # are new memory in a fresh process, page by page; a block's stay in the cache and
+            # the heap (the same values, element by element; docs/performance.md, session 9)
             for a in range(0, n, TABLE_BLOCK):
                 b = min(n, a + TABLE_BLOCK)
                 qs, qds = motion.evaluate_many(np.arange(a, b, dtype=float) * resample_s)
