@@ -15,21 +15,23 @@ from typing import ClassVar, Union
 from .messages import MasterState, SlaveErrors, _Fields
 
 
-class StateReceived(_Fields):
+class DataReceived(_Fields):
+    """A peer's message, accepted: ``StateReceived`` at a slave, ``ErrorsReceived`` at a master."""
+
     FIELDS: ClassVar[tuple[str, ...]] = ("msg", "delay")
 
-    def __init__(self, msg: MasterState, delay: float) -> None:
+    def __init__(self, msg: MasterState | SlaveErrors, delay: float) -> None:
         self.msg = msg
         self.delay = delay
         """now - t_send, s (one-way delay when both clocks are one host's)."""
 
 
-class ErrorsReceived(_Fields):
-    FIELDS: ClassVar[tuple[str, ...]] = ("msg", "delay")
+class StateReceived(DataReceived):
+    """``msg``: a ``MasterState``."""
 
-    def __init__(self, msg: SlaveErrors, delay: float) -> None:
-        self.msg = msg
-        self.delay = delay
+
+class ErrorsReceived(DataReceived):
+    """``msg``: a ``SlaveErrors``."""
 
 
 class PeerHello(_Fields):
@@ -51,32 +53,34 @@ class PeerSession(_Fields):
         self.restarted = restarted
 
 
-class PeerBye(_Fields):
+class _OfSession(_Fields):
     FIELDS: ClassVar[tuple[str, ...]] = ("session",)
 
     def __init__(self, session: int) -> None:
         self.session = session
 
 
-class Rejected(_Fields):
+class PeerBye(_OfSession):
+    """The peer closed its session ``session``."""
+
+
+class LinkUp(_OfSession):
+    """Bound data from the peer's session ``session``: the link is up."""
+
+
+class _WithReason(_Fields):
     FIELDS: ClassVar[tuple[str, ...]] = ("reason",)
 
     def __init__(self, reason: str) -> None:
         self.reason = reason
 
 
-class LinkUp(_Fields):
-    FIELDS: ClassVar[tuple[str, ...]] = ("session",)
-
-    def __init__(self, session: int) -> None:
-        self.session = session
+class Rejected(_WithReason):
+    """A datagram refused, under the named ``reason`` (docs/protocol.md)."""
 
 
-class LinkDown(_Fields):
-    FIELDS: ClassVar[tuple[str, ...]] = ("reason",)
-
-    def __init__(self, reason: str) -> None:
-        self.reason = reason
+class LinkDown(_WithReason):
+    """The watchdog tripped; ``reason`` says after how long."""
 
 
 Event = Union[StateReceived, ErrorsReceived, PeerHello, PeerSession, PeerBye, Rejected, LinkUp, LinkDown]

@@ -27,8 +27,8 @@ import secrets
 from dataclasses import dataclass, field
 from typing import Final
 
-from .events import (ErrorsReceived, Event, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession, Rejected,
-                     StateReceived)
+from .events import (DataReceived, ErrorsReceived, Event, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession,
+                     Rejected, StateReceived)
 from .messages import MasterState, SlaveErrors
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
@@ -36,8 +36,8 @@ from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, M
 
 __all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS",
            # its events (common.core.events), named here too
-           "Event", "ErrorsReceived", "LinkDown", "LinkUp", "PeerBye", "PeerHello", "PeerSession", "Rejected",
-           "StateReceived"]
+           "DataReceived", "Event", "ErrorsReceived", "LinkDown", "LinkUp", "PeerBye", "PeerHello", "PeerSession",
+           "Rejected", "StateReceived"]
 
 WINDOW: Final = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
 WINDOW_MASK: Final = (1 << WINDOW) - 1
@@ -47,8 +47,6 @@ SEQ_SLACK: Final = 2 * WINDOW  # a seq may lead the elapsed time by this much (q
 
 def new_session_id() -> int:
     return secrets.randbits(63) or 1
-
-
 
 
 # -- link state machine -------------------------------------------------------------

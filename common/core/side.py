@@ -28,7 +28,7 @@ from typing import Any, Callable, ClassVar, Final
 from ..hal.device import Device
 from ..model import compiled
 from .cores import MasterCore, SlaveCore, command, finite3
-from .events import ErrorsReceived, LinkDown, PeerBye, PeerSession, Rejected, StateReceived
+from .events import DataReceived, LinkDown, PeerBye, PeerSession, Rejected
 from .protocol import Endpoint
 
 # refusals that say the peer (or the network) sent something wrong: a WARNING, rate-limited.
@@ -76,12 +76,7 @@ class Side:
     # -- datagrams in ------------------------------------------------------------------
     def receive_datagram(self, data: bytes, now: float) -> None:
         for ev in self.endpoint.receive_datagram(data, now):
-            # (one branch per class: compiled, each reads its event's fields natively)
-            if isinstance(ev, StateReceived):
-                if self.observe_delay is not None:
-                    self.observe_delay(ev.delay)
-                self._take(ev.msg, now)
-            elif isinstance(ev, ErrorsReceived):
+            if isinstance(ev, DataReceived):  # (StateReceived or ErrorsReceived: a native test when compiled)
                 if self.observe_delay is not None:
                     self.observe_delay(ev.delay)
                 self._take(ev.msg, now)

@@ -86,8 +86,9 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     ``probe(t, master, slave)``: called after every tick (tests read the cores there).
     ``on_rows(chunk)``: called every 4096 ticks and at the end with the trace rows made since
     the last call (float64, ``TRACE_COLUMNS`` per row), as a memoryview valid during the
-    call: the CLI's trace writer formats them while the loop goes on (``trace_writer``).  ``on_end()``: called after the last rows,
-    before the summary is computed: the writer's figures are finished meanwhile.
+    call: the CLI's trace writer formats them while the loop goes on (``trace_writer``).
+    ``on_end()``: called after the last rows, before the summary is computed: the writer's
+    figures are finished meanwhile.
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
     ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
     bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
