@@ -93,12 +93,29 @@ static void impact(const double *m, double cons[3][4], int cnt, const double *v,
     }
 }
 
-/* JointLimits.project: clamp q, then an impact in the metric of M on each stop hit */
+/* dynamics.kinetic: 1/2 v' M v, M by its six entries */
+static double kinetic(const double *m, double v1, double v2, double v3) {
+    return 0.5 * (v1 * (m[0] * v1 + m[1] * v2 + m[2] * v3) + v2 * (m[1] * v1 + m[3] * v2 + m[4] * v3)
+                  + v3 * (m[2] * v1 + m[4] * v2 + m[5] * v3));
+}
+
+/* dynamics.potential: V(q) with dV/dq = N(q) */
+static double potential(const double *k, double q2, double q3) {
+    double a = q2 - OMNI_HALF_PI;
+    return k[7] * (sin(q2) - 1.0) + 0.5 * k[9] * a * a + k[8] * (1.0 - cos(q3));
+}
+
+/* JointLimits.project: clamp q, then an impact in the metric of M on each stop hit, the
+ * event held to the energy T + V it found */
 static int project(const double *P, double *q, double *qd) {
     const double *lo = P + P_LO, *hi = P + P_HI;
+    const double *k = P + P_K;
     double elo = P[P_ELO], ehi = P[P_EHI];
     double cons[3][4];
     int nc = 0;
+    double mb[9];
+    omni_mass_bias(k, P[P_PRINTED] != 0.0, q[1], q[2], 0.0, 0.0, 0.0, mb);
+    double e_before = kinetic(mb, qd[0], qd[1], qd[2]) + potential(k, q[1], q[2]);
     for (int i = 0; i < 2; i++) {
         if (q[i] < lo[i] || q[i] > hi[i]) {
             int upper = q[i] > hi[i];
@@ -121,14 +138,36 @@ static int project(const double *P, double *q, double *qd) {
         nc++;
     }
     if (nc == 0) return 1;
-    double mb[9];
-    omni_mass_bias(P + P_K, P[P_PRINTED] != 0.0, q[1], q[2], 0.0, 0.0, 0.0, mb);
+    omni_mass_bias(k, P[P_PRINTED] != 0.0, q[1], q[2], 0.0, 0.0, 0.0, mb);
     double d[3];
     impact(mb, cons, nc, qd, d);
-    double e1 = 1.0 + P[P_RESTITUTION];
-    qd[0] -= e1 * d[0];
-    qd[1] -= e1 * d[1];
-    qd[2] -= e1 * d[2];
+    double restitution = P[P_RESTITUTION];
+    double e1 = 1.0 + restitution;
+    double v1 = qd[0], v2 = qd[1], v3 = qd[2];
+    qd[0] = v1 - e1 * d[0];
+    qd[1] = v2 - e1 * d[1];
+    qd[2] = v3 - e1 * d[2];
+    double v_cl = potential(k, q[1], q[2]);
+    double p1 = v1 - d[0], p2 = v2 - d[1], p3 = v3 - d[2];
+    double t_in = kinetic(mb, p1, p2, p3);
+    double budget = e_before - v_cl - t_in;
+    if (kinetic(mb, qd[0], qd[1], qd[2]) + v_cl <= e_before) return 1;
+    double k_d = kinetic(mb, d[0], d[1], d[2]);
+    if (budget > 0.0 && k_d > 0.0) {
+        double r = sqrt(budget / k_d);
+        if (r < restitution) {
+            qd[0] = p1 - r * d[0];
+            qd[1] = p2 - r * d[1];
+            qd[2] = p3 - r * d[2];
+        }
+        return 1;
+    }
+    double s = (e_before > v_cl && t_in > 0.0) ? sqrt((e_before - v_cl) / t_in) : 0.0;
+    if (s < 1.0) {
+        qd[0] = s * p1;
+        qd[1] = s * p2;
+        qd[2] = s * p3;
+    }
     return 1;
 }
 

@@ -113,8 +113,11 @@ class JointLimits:
         its stop and keeps the rest of the motion with the least change of kinetic energy,
         several stops at once solved together (Brogliato, Nonsmooth Mechanics, 3rd ed.,
         ch. 4-5).  With restitution e in [0, 1] the change is (1 + e) times it, which changes
-        kinetic energy by -(1 - e^2)/2 Delta' M Delta <= 0: it never increases.  ``k``: the plant's constants, for M;
-        without them M is taken as the identity (the older per-joint stop).
+        kinetic energy by -(1 - e^2)/2 Delta' M Delta <= 0 at the clamped pose.  The clamp moves
+        the pose, though, and M and V with it; so the event (clamp and jump together) is held to
+        the energy T + V it found: never more, at any e (below, and tests/test_stops.py).
+        ``k``: the plant's constants, for M and V; without them M is taken as the identity (the
+        older per-joint stop, no potential: the clamp changes no energy).
         Returns True when a stop was hit.  common/model/_plant.c has the same arithmetic.
         """
         lo, hi = self.lower, self.upper
@@ -122,6 +125,10 @@ class JointLimits:
         if (lo[0] <= q1 <= hi[0] and lo[1] <= q2 <= hi[1] and lo[2] <= q3 <= hi[2]
                 and self.elbow_lower <= q3 - q2 <= self.elbow_upper):
             return False
+        # the energy the event finds: kinetic in the metric of M where the device is, plus potential
+        e_before = 0.0
+        if k is not None:
+            e_before = kinetic(mass_and_bias(k, q2, q3, 0.0, 0.0, 0.0), qd[0], qd[1], qd[2]) + potential(k, q2, q3)
         # the active constraints: (a1, a2, a3, side) with side +1 at an upper stop, -1 at a lower
         cons = []
         for i in (0, 1):
@@ -144,9 +151,37 @@ class JointLimits:
         m: Sequence[float] = (1.0, 0.0, 0.0, 1.0, 0.0, 1.0) if k is None else mass_and_bias(k, q[1], q[2], 0.0, 0.0, 0.0)
         d = impact(m, cons, qd)
         e1 = 1.0 + restitution
-        qd[0] -= e1 * d[0]
-        qd[1] -= e1 * d[1]
-        qd[2] -= e1 * d[2]
+        v1, v2, v3 = qd[0], qd[1], qd[2]
+        qd[0] = v1 - e1 * d[0]
+        qd[1] = v2 - e1 * d[1]
+        qd[2] = v3 - e1 * d[2]
+        if k is None:
+            return True
+        # The clamp moved the pose, and M and the potential with it: at a high speed the kinetic
+        # energy of the same velocity at the clamped pose may be larger (+0.5 J at restitution 1
+        # once).  The event may not return more than it found: the rebound is cut first (the
+        # restitution that spends exactly the budget), then, if the clamp alone gained, the
+        # velocity is scaled down.  Only a device at rest against its stop can be left with
+        # more (the potential of the stop itself, which no velocity can pay for): at rest.
+        v_cl = potential(k, q[1], q[2])
+        p1, p2, p3 = v1 - d[0], v2 - d[1], v3 - d[2]  # the inelastic velocity
+        t_in = kinetic(m, p1, p2, p3)
+        budget = e_before - v_cl - t_in
+        if kinetic(m, qd[0], qd[1], qd[2]) + v_cl <= e_before:
+            return True
+        k_d = kinetic(m, d[0], d[1], d[2])
+        if budget > 0.0 and k_d > 0.0:
+            r = math.sqrt(budget / k_d)
+            if r < restitution:
+                qd[0] = p1 - r * d[0]
+                qd[1] = p2 - r * d[1]
+                qd[2] = p3 - r * d[2]
+            return True
+        s = math.sqrt((e_before - v_cl) / t_in) if e_before > v_cl and t_in > 0.0 else 0.0
+        if s < 1.0:
+            qd[0] = s * p1
+            qd[1] = s * p2
+            qd[2] = s * p3
         return True
 
 
@@ -281,6 +316,18 @@ def mass_and_bias(k: tuple[float, ...], q2: float, q3: float, qd1: float, qd2: f
             -2.0 * a * qd1 * qd2 + (b + b13) * qd1 * qd3 + k[4] * c2 * qd2 * qd2,
             a * qd1 * qd1 + hk4c23 * qd3 * qd3 + k[7] * c2 + k[9] * (q2 - HALF_PI),
             -b13 * qd1 * qd1 - hk4c23 * qd2 * qd2 + k[8] * s3)
+
+
+def kinetic(m: Sequence[float], v1: float, v2: float, v3: float) -> float:
+    """1/2 v' M v with M given by its six entries (m11, m12, m13, m22, m23, m33), as _plant.c."""
+    return 0.5 * (v1 * (m[0] * v1 + m[1] * v2 + m[2] * v3) + v2 * (m[1] * v1 + m[3] * v2 + m[4] * v3)
+                  + v3 * (m[2] * v1 + m[4] * v2 + m[5] * v3))
+
+
+def potential(k: tuple[float, ...], q2: float, q3: float) -> float:
+    """V(q) with dV/dq = N(q), zero at q2 = pi/2, q3 = 0 (as _plant.c)."""
+    a = q2 - HALF_PI
+    return k[7] * (math.sin(q2) - 1.0) + 0.5 * k[9] * a * a + k[8] * (1.0 - math.cos(q3))
 
 
 def gravity3(k: tuple[float, ...], q2: float, q3: float) -> tuple[float, float, float]:
