@@ -75,9 +75,12 @@ class Lockstep:
             ta, th = sdev.applied, mdev.applied
             env = sdev.env_torque
             mask = sdev.contact_mask
+            hand = mdev.env_torque
+            op = mdev.operator_audit()
             append(rows, t, qm[0], qm[1], qm[2], qs[0], qs[1], qs[2], em[0], em[1], em[2], es[0], es[1], es[2],
                    ta[0], ta[1], ta[2], th[0], th[1], th[2], mask != 0, mcore.latest is not None, mask,
-                   mcore.observer.total(), score.observer.total(), env[0], env[1], env[2])
+                   mcore.observer.total(), score.observer.total(), env[0], env[1], env[2],
+                   hand[0], hand[1], hand[2], op[0], op[1], op[2], op[3], op[4])
             if extra is not None:
                 vm, vs = mcore.last[1], score.last[1]
                 append(extra, vm[0], vm[1], vm[2], vs[0], vs[1], vs[2], int(mcore.mode), int(score.mode),

@@ -20,11 +20,16 @@ from ..model import kernels
 
 TRACE_COLUMNS = ("t", "q_m1", "q_m2", "q_m3", "q_s1", "q_s2", "q_s3", "e_m1", "e_m2", "e_m3",
                  "e_s1", "e_s2", "e_s3", "tau_s1", "tau_s2", "tau_s3", "tau_h1", "tau_h2", "tau_h3",
-                 "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3")
+                 "contact", "link_ok", "contact_mask", "energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3",
+                 "tau_op1", "tau_op2", "tau_op3", "felt_op1", "felt_op2", "felt_op3", "op_state", "op_clock")
+OPERATOR_COLUMNS = TRACE_COLUMNS[-8:]
+"""What the simulated operator did, from the master's device (docs/operator.md): the hand's torque
+on the master (N*m), the interaction it feels now (N*m; it perceives it reaction_s later), its
+state (0 push, 1 hold, 2 withdrawn, 3 scripted) and where in its script it is (s)."""
 log = logging.getLogger("teleop.trace")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
 CSV_HEADER = (",".join(TRACE_COLUMNS) + "\n").encode()  # trace.csv's first line
-FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3
+FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3 + ["%.7g"] * 7 + ["%.6f"]
 
 
 def format_rows(rows: np.ndarray, formats=FORMATS) -> bytes:
@@ -95,6 +100,7 @@ def merge_traces(master_csv: Path, slave_csv: Path) -> np.ndarray:
         "energy_m": m["energy_m"][started],
         "energy_s": s["energy_s"][j],
         **{f"tau_env{i}": s[f"tau_env{i}"][j] for i in (1, 2, 3)},
+        **{c: m[c][started] for c in OPERATOR_COLUMNS},
     }
     return np.column_stack([cols[c] for c in TRACE_COLUMNS])
 

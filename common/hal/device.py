@@ -79,6 +79,8 @@ class Status(enum.IntEnum):
 _STATUS_OK: Final = Status.OK
 _STATUS_SATURATED: Final = Status.SATURATED
 _STATUS_REJECTED: Final = Status.REJECTED
+_NAN: Final = float("nan")
+_NO_OPERATOR: Final = (_NAN, _NAN, _NAN, _NAN, _NAN)
 
 
 class JointReading:
@@ -176,6 +178,12 @@ class Device:
     def diagnostics(self) -> dict:
         """Counters of the backend for the summary (the OpenHaptics servo's); {} when none."""
         return {}
+
+    def operator_audit(self) -> tuple[float, float, float, float, float]:
+        """What a simulated operator holding the device felt and did, for a trace: (felt1,
+        felt2, felt3 in N*m, state code, script clock in s; common/hal/sim/environment.py).
+        NaN where no simulated person holds it (hardware, the slave)."""
+        return _NO_OPERATOR
 
     def true_position(self) -> Vec3 | None:
         """The joint angles without measurement error where the backend knows them (the

@@ -72,6 +72,20 @@ class OmniParameters:
         k[7] = 164.458e-3
         return cls(tuple(k))
 
+    def with_tip_mass(self, mass: float) -> "OmniParameters":
+        """The constants with a point mass ``mass`` (kg) carried rigidly at the stylus tip: a hand
+        that grips it.  Its kinetic energy 1/2 m |v|^2, with v from the kinematics below,
+        adds m (l1^2 + l2^2)/2, m l1^2/2, -m l2^2/2, 2 m l1 l2, 0, m l1^2, m l2^2 to k1..k7
+        (m11 = m r^2 with r = l1 cos q2 + l2 sin q3, m22 = m l1^2, m33 = m l2^2,
+        m23 = m l1 l2 sin(q3 - q2), m12 = 0); C follows from M (Christoffel).  Not k8..k10:
+        the hand's own weight is the person's to carry, not the device's."""
+        if not (math.isfinite(mass) and mass >= 0.0):
+            raise ValueError(f"a tip mass must be >= 0 kg, got {mass}")
+        m, a, b = mass, LINK_1, LINK_2
+        add = (0.5 * m * (a * a + b * b), 0.5 * m * a * a, -0.5 * m * b * b, 2.0 * m * a * b, 0.0, m * a * a, m * b * b,
+               0.0, 0.0, 0.0)
+        return replace(self, k=tuple(x + y for x, y in zip(self.k, add)))
+
     def scaled(self, factors: Sequence[float]) -> "OmniParameters":
         """Constants multiplied one by one by ``factors`` (10 numbers): model error."""
         if len(factors) != 10:

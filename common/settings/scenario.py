@@ -79,6 +79,7 @@ def load_scenario(path: str | Path) -> Scenario:
         stiffness=hand_sec.vector("stiffness", default=list(HandImpedance().stiffness), positive=True),
         damping=hand_sec.vector("damping", default=list(HandImpedance().damping), nonneg=True),
         gravity_support=hand_sec.number("gravity_support", 1.0, nonneg=True, maximum=2.0),
+        mass=hand_sec.number("mass", HandImpedance().mass, nonneg=True, maximum=5.0),
     )
     hand_sec.done()
     model = op.string("model", "scripted", choices=("scripted", "reactive"))

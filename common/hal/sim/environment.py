@@ -150,17 +150,36 @@ def describe(items) -> list[dict]:
 # Master environment: the operator's hand
 # ---------------------------------------------------------------------------
 
+HAND_MASS_KG: Final = 0.55
+"""The arm's apparent mass at the hand, kg: a mass-damper-spring fit of postural arm dynamics
+at a haptic device's handle gave M = 0.554 kg, B = 6.45 N*s/m, K = 135 N/m (one trial of one
+participant: van Beek, Bergmann Tiest, Mugge and Kappers, "Haptic perception of force magnitude
+and its relation to postural arm dynamics in 3D", Sci. Rep. 5, 18004, 2015, Fig. 3).  Its
+B and K are those of the hand below (3.3 N*s/m, 220 N/m at the 0.135 m links)."""
+
+# the interaction's codes in a trace's op_state column
+PUSH_CODE: Final = 0
+HOLD_CODE: Final = 1
+WITHDRAWN_CODE: Final = 2
+SCRIPTED_CODE: Final = 3
+
+
 @dataclass(frozen=True)
 class HandImpedance:
-    """Joint-space stiffness and damping of the operator's grip.
+    """The operator's hand: a mass gripping the stylus, and a stiffness and damping around
+    where the person means it to be (joint space).
 
-    Defaults from human arm endpoint stiffness of a few hundred N/m and damping
-    of a few N*s/m, mapped to joint space through the 0.135 m links.
+    Stiffness and damping from human arm endpoint stiffness of a few hundred N/m and damping
+    of a few N*s/m, mapped to joint space through the 0.135 m links; the mass (``HAND_MASS_KG``)
+    moves with the stylus tip, so it is added to the master plant's inertia
+    (``OmniParameters.with_tip_mass``): a mass-spring-damper hand, Z_h = m s + b + k/s, the
+    form of Hogan's and of Hashtrudi-Zaad and Salcudean's operator models.
     """
 
     stiffness: Vec3 = (4.0, 4.0, 4.0)       # N*m/rad
     damping: Vec3 = (0.06, 0.06, 0.04)      # N*m*s/rad
     gravity_support: float = 1.0             # fraction of the stylus weight the hand carries
+    mass: float = HAND_MASS_KG               # kg at the stylus tip
 
 
 class Operator:
@@ -208,8 +227,28 @@ class Operator:
         self._held: Vec3 = (0.0, 0.0, 0.0)
         self._spec = struct.pack("10d", *self._consts) if _plant is not None else None
 
-    def feel(self, tau: Vec3, t: float) -> None:
-        """The torque the device applies to the hand at ``t``: a scripted operator ignores it."""
+    def feel(self, tau: Vec3, t: float, q: list[float]) -> None:
+        """The torque the device applies at ``t`` with the stylus at ``q``: a scripted operator
+        ignores it."""
+
+    def interaction(self, tau: Vec3, q: list[float], w2: float, w3: float) -> Vec3:
+        """What the hand feels of the stylus: the device's torque ``tau`` beyond what holds the
+        stylus's weight.  The weight N(q) (the plant's own) is held by the hand's share
+        (gravity_support times w, the fraction it carries on that joint) and by the device:
+        the rest of it, (1 - support w) N, is the device's to carry; what it applies beyond that
+        is felt.  On a joint where the device applies nothing and the hand carries the whole
+        weight, nothing is felt; where the device carries it (eq 25's N̂ past the threshold,
+        tdpa, wave, ``gravity_compensation: always``) what is felt is the device's torque less
+        the weight, N̂ - N (model error) included.  The same rule under every scheme."""
+        _, g2, g3 = gravity3(self._k, q[1], q[2])
+        s = self._consts[6]
+        return (tau[0], tau[1] - (1.0 - s * w2) * g2, tau[2] - (1.0 - s * w3) * g3)
+
+    def audit(self, tau: Vec3, q: list[float]) -> tuple[float, float, float, float, float]:
+        """(felt1, felt2, felt3, state code, script clock) for a trace: the scripted hand carries
+        its share of the weight always (w = 1), is always on its script (SCRIPTED_CODE)."""
+        f = self.interaction(tau, q, 1.0, 1.0)
+        return (f[0], f[1], f[2], float(SCRIPTED_CODE), self._t_ref if self._t_ref > -math.inf else 0.0)
 
     def torque(self, t: float, q: list[float], qd: list[float]) -> Vec3:
         # The hand is sampled, not continuous: its torque is recomputed once per

@@ -4,8 +4,9 @@ The scripted operator (``environment.Operator``) drags the master along its wayp
 whatever it feels, so contact durations are set by the script.  This one has the same
 hand (an impedance around an intended position) but a will of its own:
 
-* it perceives the torque the master applies to its hand after a reaction time
-  (``reaction_s``, 0.15 s);
+* it perceives the interaction between hand and stylus (``Operator.interaction``: what the
+  device applies beyond what holds the stylus's weight, the same rule under every scheme)
+  after a reaction time (``reaction_s``, 0.15 s);
 * it pushes toward the next waypoint while what it feels is small; when the felt torque
   passes ``hold_level`` it stops advancing (its intended position stays where it is);
   if the resistance stays over ``withdraw_level`` for ``hold_s`` it withdraws: it skips the
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 from typing import Final
 
 from ...model.dynamics import OmniParameters, gravity3
-from .environment import HandImpedance, Operator
+from .environment import HOLD_CODE, PUSH_CODE, WITHDRAWN_CODE, HandImpedance, Operator
 from .motion import ReferenceMotion
 
 Vec3 = tuple[float, float, float]
@@ -68,6 +69,8 @@ class ReactiveOperator(Operator):
         self._felt_tau: list[Vec3] = []
         self._felt_head = 0
         self.perceived: Vec3 = (0.0, 0.0, 0.0)
+        self.felt: Vec3 = (0.0, 0.0, 0.0)
+        """The interaction now (``Operator.interaction``); ``perceived`` is it reaction_s ago."""
         # the fraction of its weight share the hand carries, per joint (floats: updated every tick)
         self._w1 = self._w2 = self._w3 = 1.0
         self.withdrawals: list[float] = []
@@ -81,11 +84,13 @@ class ReactiveOperator(Operator):
         self._sup = float(hand.gravity_support)
 
     # -- what the hand feels (the device's torque on it), once per control tick ----------
-    def feel(self, tau: Vec3, t: float) -> None:
+    def feel(self, tau: Vec3, t: float, q: list[float]) -> None:
         st = self.settings
         ft, ftau = self._felt_t, self._felt_tau
+        felt = self.interaction(tau, q, self._w2, self._w3)
+        self.felt = felt
         ft.append(t)
-        ftau.append(tau)
+        ftau.append(felt)
         head, due = self._felt_head, t - st.reaction_s
         while head < len(ft) and ft[head] <= due:
             self.perceived = ftau[head]
@@ -127,6 +132,14 @@ class ReactiveOperator(Operator):
         self._w2 = w + ((0.0 if abs(tau[1]) > 0.0 else 1.0) - w) * a
         w = self._w3
         self._w3 = w + ((0.0 if abs(tau[2]) > 0.0 else 1.0) - w) * a
+
+    def audit(self, tau: Vec3, q: list[float]) -> tuple[float, float, float, float, float]:
+        """(felt1, felt2, felt3, state code, script clock): the interaction now, what the
+        operator is doing, where in its plan it is."""
+        f = self.felt
+        st = self.state
+        code = PUSH_CODE if st == PUSH else (HOLD_CODE if st == HOLD else WITHDRAWN_CODE)
+        return (f[0], f[1], f[2], float(code), self.s)
 
     @property
     def support(self) -> list[float]:

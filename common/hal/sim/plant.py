@@ -17,7 +17,8 @@ What makes it behave like the device rather than echo commands:
   velocity band, so the step stays stable);
 * angles are read through encoders quantized to ``encoder_quantum`` rad;
 * an environment adds torque: obstacles on the slave, the operator's hand on
-  the master.
+  the master, whose mass (``HandImpedance.mass``) is added to the master's inertia at the
+  stylus tip.
 
 The step runs in C (``common.model._plant``) where it was built, with the same
 arithmetic; ``TELEOP_PURE_PYTHON=1`` runs the Python.
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import replace
 from typing import Any, ClassVar, Final, Sequence
 
 from ...model import kernels
@@ -112,7 +114,11 @@ class SimulatedOmni(Device):
             raise DeviceError(f"substeps must be a positive integer, got {substeps}")
         if not (encoder_quantum >= 0.0):
             raise DeviceError(f"encoder_quantum must be >= 0, got {encoder_quantum}")
-        self.plant = plant or PhantomOmni()
+        plant = plant or PhantomOmni()
+        if isinstance(environment, Operator) and environment.hand.mass > 0.0:
+            # the hand grips the stylus: its mass moves with the tip, part of what the motors move
+            plant = replace(plant, params=plant.params.with_tip_mass(environment.hand.mass))
+        self.plant = plant
         self.limits: JointLimits = self.plant.limits
         self.h = 1.0 / (rate_hz * substeps)
         self.quantum = float(encoder_quantum)
@@ -277,7 +283,7 @@ class SimulatedOmni(Device):
         self.applied = clipped
         hand = self._feeling_hand
         if hand is not None and now >= self.t_origin:
-            hand.feel(clipped, now - self.t_origin)  # the hand feels what the device applies
+            hand.feel(clipped, now - self.t_origin, self.q)  # the hand feels what the device applies
         return status
 
     def scene(self) -> list[dict]:
@@ -287,6 +293,12 @@ class SimulatedOmni(Device):
 
     def true_position(self) -> Vec3:
         return (self.q[0], self.q[1], self.q[2])
+
+    def operator_audit(self) -> tuple[float, float, float, float, float]:
+        hand = self._hand
+        if hand is None:
+            return super().operator_audit()
+        return hand.audit(self.applied, self.q)
 
     def sync_clock(self, now: float) -> None:
         self.t = float(now)
