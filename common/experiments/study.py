@@ -29,32 +29,82 @@ def _fmt(v, digits=2) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
 
+PAPER_FREE_MAX_DEG = (2.0, 6.0, 6.0)  # the paper's free-motion errors, about (Section 5.1)
+
+
+def pair_by_time(first: list[dict], second: list[dict], shift: float, window: float) -> list[tuple]:
+    """Events of two runs paired by time, not by index: ``second``'s event k pairs with
+    ``first``'s event i when it starts ``shift`` s later (the round trip a delay adds) give or
+    take ``window`` s, the nearest such, in order (pairs never cross), each event at most once.
+    Returns (a, b) in time order with None for an event of one run that has no partner."""
+    pairs: list[tuple] = []
+    j = 0
+    for a in first:
+        best, best_k = None, None
+        for k in range(j, len(second)):
+            d = second[k]["start_s"] - a["start_s"] - shift
+            if d > window:
+                break
+            if abs(d) <= window and (best is None or abs(d) < best):
+                best, best_k = abs(d), k
+        if best_k is None:
+            pairs.append((a, None))
+            continue
+        pairs += [(None, b) for b in second[j:best_k]]
+        pairs.append((a, second[best_k]))
+        j = best_k + 1
+    pairs += [(None, b) for b in second[j:]]
+    return pairs
+
+
+def _profile_line(scenario: str) -> list[str]:
+    """The device profile the scenario's plants are made of, with its source's caveats."""
+    try:
+        from ..hal.sim.profiles import PROFILES
+        from ..settings.scenario import load_scenario
+        prof = PROFILES[load_scenario(scenario).model_error.profile]
+    except (ConfigError, OSError, KeyError):
+        return []
+    if prof.gravity is None:
+        return [f"Plants: device profile `{prof.name}` ({prof.source}).", ""]
+    return [f"Plants: device profile `{prof.name}`: friction and gravity identified on two Touch/Omni arms "
+            f"({prof.source}; common/hal/sim/profiles.py). The source's caveats: not peer reviewed, Cartesian "
+            "excitation (per-joint values biased), inertia a constant per joint (not used here: the paper's M is kept), "
+            "shoulder and elbow friction fits with R² 0.36-0.53.", ""]
+
+
 def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
     sums = {d: json.loads((p / "summary.json").read_text()) for d, p in dirs.items()}
     d0, d5 = sorted(sums)
     s0, s5 = sums[d0], sums[d5]
+    # events of the delayed run come about one round trip later; paired within a second of that
+    shift, window = 2.0 * (d5 - d0) / 1000.0, 1.0 + (d5 - d0) / 1000.0
     lines = [f"# Delay study: `{scenario}`, {mode} mode", "",
              f"Two runs of the same scenario, {d0:g} ms and {d5:g} ms of added delay each way "
              f"(round trip {2 * d5:g} ms). Figures: `delay_{int(d0)}ms/joint*.png`, `delay_{int(d5)}ms/joint*.png`.", ""]
+    lines += _profile_line(scenario)
     lines += ["## Tracking error |e_m| per joint (degrees)", "",
               f"| joint | threshold | free rms, {d0:g} ms | free max, {d0:g} ms | contact rms, {d0:g} ms | contact max, {d0:g} ms "
-              f"| free rms, {d5:g} ms | free max, {d5:g} ms | contact rms, {d5:g} ms | contact max, {d5:g} ms |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              f"| free rms, {d5:g} ms | free max, {d5:g} ms | contact rms, {d5:g} ms | contact max, {d5:g} ms | paper, free max |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for j in (1, 2, 3):
         a, b = s0["joints"][f"joint{j}"], s5["joints"][f"joint{j}"]
         lines.append(f"| {j} | {a['threshold_deg']:g} | {_fmt(a['free']['rms_deg'])} | {_fmt(a['free']['max_abs_deg'])} | "
                      f"{_fmt(a['contact']['rms_deg'])} | {_fmt(a['contact']['max_abs_deg'])} | {_fmt(b['free']['rms_deg'])} | "
-                     f"{_fmt(b['free']['max_abs_deg'])} | {_fmt(b['contact']['rms_deg'])} | {_fmt(b['contact']['max_abs_deg'])} |")
+                     f"{_fmt(b['free']['max_abs_deg'])} | {_fmt(b['contact']['rms_deg'])} | {_fmt(b['contact']['max_abs_deg'])} | "
+                     f"about {PAPER_FREE_MAX_DEG[j - 1]:g} |")
     lines += ["", "## t_e per episode: error past the threshold until back under it (s)", "",
+              f"Episodes of the two runs paired by time (the {d5:g} ms one starting {shift:g} s later, within "
+              f"{window:g} s), not by their order: an episode without a partner has a dash on the other side.", "",
               f"| joint | episode | start ({d0:g} ms) | t_e ({d0:g} ms) | start ({d5:g} ms) | t_e ({d5:g} ms) | ratio |",
               "| --- | --- | --- | --- | --- | --- | --- |"]
     ratios = []
+    episode_pairs = {}
     for j in (1, 2, 3):
         e0 = s0["joints"][f"joint{j}"]["episodes"]
         e5 = s5["joints"][f"joint{j}"]["episodes"]
-        for k in range(max(len(e0), len(e5))):
-            a = e0[k] if k < len(e0) else None
-            b = e5[k] if k < len(e5) else None
+        episode_pairs[j] = pair_by_time(e0, e5, shift, window)
+        for k, (a, b) in enumerate(episode_pairs[j]):
             r = b["t_e_s"] / a["t_e_s"] if a and b and a["t_e_s"] > 0 else None
             if r is not None:
                 ratios.append(r)
@@ -77,9 +127,9 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
         return start - max(before) if before else None
 
     for j in (1, 2, 3):
-        e0 = s0["joints"][f"joint{j}"]["episodes"]
-        e5 = s5["joints"][f"joint{j}"]["episodes"]
-        for a, b in zip(e0, e5):
+        for a, b in episode_pairs[j]:
+            if a is None or b is None:
+                continue
             onsets.append(b["start_s"] - a["start_s"])
             l0, l5 = contact_lag(s0, a["start_s"]), contact_lag(s5, b["start_s"])
             if l0 is not None and l5 is not None:
@@ -87,16 +137,20 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
     worst_ratio = max((max(r, 1 / r) for r in ratios), default=None)
     n_ep0 = sum(len(s0["joints"][f"joint{j}"]["episodes"]) for j in (1, 2, 3))
     n_ep5 = sum(len(s5["joints"][f"joint{j}"]["episodes"]) for j in (1, 2, 3))
-    te_verdict = "holds" if worst_ratio is not None and worst_ratio <= 1.5 and n_ep0 == n_ep5 else "does NOT hold"
+    unpaired = sum(a is None or b is None for j in (1, 2, 3) for a, b in episode_pairs[j])
+    te_verdict = ("holds" if worst_ratio is not None and worst_ratio <= 1.5 and n_ep0 == n_ep5 and not unpaired
+                  else "does NOT hold")
     c0s, c5s = s0.get("contacts", []), s5.get("contacts", [])
-    ddur = [(b["end_s"] - b["start_s"]) - (a["end_s"] - a["start_s"]) for a, b in zip(c0s, c5s)]
-    dur_verdict = "holds" if ddur and max(abs(x) for x in ddur) < 0.3 and len(c0s) == len(c5s) else "does NOT hold"
+    # the slave meets an obstacle one way's delay later; the contacts paired by time too
+    contact_pairs = pair_by_time(c0s, c5s, (d5 - d0) / 1000.0, window)
+    ddur = [(b["end_s"] - b["start_s"]) - (a["end_s"] - a["start_s"]) for a, b in contact_pairs if a and b]
+    dur_verdict = ("holds" if ddur and max(abs(x) for x in ddur) < 0.3 and all(a and b for a, b in contact_pairs)
+                   else "does NOT hold")
     lines += ["", "## Contacts (the slave touching an obstacle)", "",
+              f"Paired by time (the {d5:g} ms one starting {(d5 - d0) / 1000:g} s later, within {window:g} s).", "",
               f"| contact | start ({d0:g} ms) | duration ({d0:g} ms) | start ({d5:g} ms) | duration ({d5:g} ms) |",
               "| --- | --- | --- | --- | --- |"]
-    for k in range(max(len(c0s), len(c5s))):
-        a = c0s[k] if k < len(c0s) else None
-        b = c5s[k] if k < len(c5s) else None
+    for k, (a, b) in enumerate(contact_pairs):
         lines.append(f"| {k + 1} | {_fmt(a and a['start_s'])} | {_fmt(a and a['end_s'] - a['start_s'])} | "
                      f"{_fmt(b and b['start_s'])} | {_fmt(b and b['end_s'] - b['start_s'])} |")
     q0, q5 = s0.get("contact_quality"), s5.get("contact_quality")
@@ -124,7 +178,8 @@ def build_report(dirs: dict[float, Path], scenario: str, mode: str) -> str:
               f"{d0:g} ms (the return delay is {d5 / 1000:g} s).",
               f"* *The added delay has no obvious effect on t_e* — {te_verdict}: t_e at {d5:g} ms is within a factor "
               f"{_fmt(worst_ratio)} of t_e at {d0:g} ms over {len(ratios)} paired episodes "
-              f"({n_ep0} episodes at {d0:g} ms, {n_ep5} at {d5:g} ms; criterion: the same episodes, each within 1.5).",
+              f"({n_ep0} episodes at {d0:g} ms, {n_ep5} at {d5:g} ms, {unpaired} without a partner in time; criterion: "
+              f"the same episodes, each within 1.5).",
               f"* *The delay does not change how long the contacts last* (implied by the claim on t_e) — {dur_verdict}: "
               f"the contact durations differ by {_fmt(min(ddur) if ddur else None)} to {_fmt(max(ddur) if ddur else None)} s "
               f"between the two delays (criterion: within 0.3 s). With a scripted operator this holds by construction (the "

@@ -57,7 +57,7 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
         q0 = scenario.slave_start if scenario is not None else (0.0, 0.3, 0.3)
     kwargs = {}
     if me is not None:
-        kwargs = {"viscous": me.viscous, "coulomb": me.coulomb}
+        kwargs = me.friction(cfg.role)  # (a device profile may give the two arms their own)
     sim = cfg.simulated
     return make_device("simulated", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
                        encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,

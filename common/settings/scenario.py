@@ -8,6 +8,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..hal.sim.environment import HandImpedance, JointWall, Sponge
+from ..hal.sim.profiles import DEFAULT_PROFILE, PROFILES
+from ..model.dynamics import OmniParameters
 from ..hal.sim.operator import ReactiveSettings
 from ..hal.sim.motion import ReferenceMotion, Sine
 from .reader import Section, load_yaml
@@ -17,11 +19,44 @@ MAX_DELAY_MS = 5000.0
 
 @dataclass(frozen=True)
 class ModelError:
-    """How the simulated plants differ from the controllers' model."""
+    """How the simulated plants differ from the controllers' model (``device.profile`` gives
+    the defaults, the ``model_error`` keys override them)."""
 
     k_scale: tuple[float, ...] = (1.0,) * 10
-    viscous: tuple[float, float, float] = (2e-4, 2e-4, 2e-4)      # N*m*s/rad
-    coulomb: tuple[float, float, float] = (3e-3, 3e-3, 3e-3)      # N*m
+    viscous: tuple[float, float, float] = (2e-4, 2e-4, 2e-4)      # N*m*s/rad (the master's)
+    coulomb: tuple[float, float, float] = (3e-3, 3e-3, 3e-3)      # N*m (the master's)
+    slave_viscous: tuple[float, float, float] | None = None       # the slave's, where it differs
+    slave_coulomb: tuple[float, float, float] | None = None
+    profile: str = DEFAULT_PROFILE
+
+    def friction(self, role: str) -> dict:
+        """The plant's friction of ``role`` as SimulatedOmni's keyword arguments."""
+        if role == "slave":
+            return {"viscous": self.slave_viscous or self.viscous, "coulomb": self.slave_coulomb or self.coulomb}
+        return {"viscous": self.viscous, "coulomb": self.coulomb}
+
+
+def _model_error(top: Section) -> ModelError:
+    dev = top.section("device")
+    name = dev.string("profile", DEFAULT_PROFILE, choices=tuple(PROFILES))
+    dev.done()
+    prof = PROFILES[name]
+    scale = [1.0] * 10
+    if prof.gravity is not None:  # the plants' k8..k10, as factors of the paper's constants
+        paper = OmniParameters.paper().k
+        scale[7:10] = [g / p for g, p in zip(prof.gravity, paper[7:10])]
+    me = top.section("model_error")
+    has_v, has_c = me.has("viscous"), me.has("coulomb")
+    out = ModelError(
+        k_scale=me.vector("k_scale", 10, default=scale, positive=True),
+        viscous=me.vector("viscous", default=list(prof.master_viscous), nonneg=True),
+        coulomb=me.vector("coulomb", default=list(prof.master_coulomb), nonneg=True),
+        slave_viscous=None if has_v else prof.slave_viscous,
+        slave_coulomb=None if has_c else prof.slave_coulomb,
+        profile=name,
+    )
+    me.done()
+    return out
 
 
 @dataclass(frozen=True)
@@ -118,13 +153,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 friction=ob.number("friction", 1.0, nonneg=True)))
         ob.done()
 
-    me = top.section("model_error")
-    model_error = ModelError(
-        k_scale=me.vector("k_scale", 10, default=[1.0] * 10, positive=True),
-        viscous=me.vector("viscous", default=list(ModelError().viscous), nonneg=True),
-        coulomb=me.vector("coulomb", default=list(ModelError().coulomb), nonneg=True),
-    )
-    me.done()
+    model_error = _model_error(top)
     if top.has("slave_start_deg"):
         slave_start = _deg(top.vector("slave_start_deg"))
     else:
