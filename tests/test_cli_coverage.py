@@ -101,7 +101,7 @@ SCENARIO = {
     "name": "every_key", "duration_s": 2.0, "delay_ms": 20, "startup_s": 0.5,
     "operator": {"waypoints_deg": [[0.0, 0, 30, 20], [1.0, 10, 32, 22], [2.0, 0, 30, 20]],
                  "sines": [{"joint": 3, "amplitude_deg": 2, "period_s": 1.0, "phase_deg": 10, "start_s": 0.2}],
-                 "hand": {"stiffness": [4, 4, 4], "damping": [0.06, 0.06, 0.04], "gravity_support": 1.0},
+                 "hand": {"stiffness": [4, 4, 4], "damping": [0.06, 0.06, 0.04], "gravity_support": 1.0, "mass": 0.55},
                  "model": "reactive",
                  "reactive": {"reaction_s": 0.15, "hold_level": 0.02, "withdraw_level": 0.03, "hold_s": 0.5,
                               "adapt_s": 0.4}},
@@ -109,6 +109,7 @@ SCENARIO = {
                    "damping": 0.02},
                   {"type": "sponge", "point": [0.0, 0.2, 0.0], "normal": [0, -1, 0], "stiffness": 120,
                    "damping": 2, "friction": 1}],
+    "device": {"profile": "identified"},
     "model_error": {"k_scale": [1.02] * 10, "viscous": [2e-4] * 3, "coulomb": [3e-3] * 3},
     "slave_start_deg": [0, 30, 20],
 }

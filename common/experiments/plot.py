@@ -2,7 +2,8 @@
 MCAP recording (next to it), in the layout of the paper's Figs 6-11.
 
 Top: master and slave positions; middle: the master-side error e_m with the
-+-epsilon band; bottom: tau_s and tau_h.  Slave contact intervals are shaded.
++-epsilon band; bottom: tau_s and tau_h.  Shaded: the slave touches an obstacle that pushes
+that joint (``contact_intervals``).
 """
 
 from __future__ import annotations
@@ -107,9 +108,53 @@ def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None
     return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title) for j in (1, 2, 3)]
 
 
-def contact_intervals(tr: dict[str, np.ndarray]) -> list[tuple[float, float]]:
-    """The slave's contact intervals of a trace (shaded in the figures)."""
-    return intervals(tr["contact"] > 0.5, tr["t"]) if "contact" in tr else []
+ONSET_TICKS = 80  # 50 ms at 1600 Hz: what a contact adds to the torque as it begins
+
+
+def obstacle_joints(tr: dict[str, np.ndarray], share: float = 0.5) -> dict[int, int]:
+    """Bit i of contact_mask (obstacle i) -> the joints it pushes, as a bit set (joint j: bit
+    j - 1), from the trace itself: at each onset of obstacle i (its bit set while the others
+    stay as they were), how much |tau_env_j| grows over the next ``ONSET_TICKS`` ticks; the
+    obstacle is joint j's where that, summed over its onsets, is at least ``share`` of its
+    largest.  Onsets, not whole contacts: while several obstacles are touched, the others'
+    torque changes too.  A joint wall pushes its joint only; a sponge pushes through J^T f,
+    mostly on the joint that moves the tip along its normal (the side sponge joint 1, a shelf
+    joint 2)."""
+    mask = tr["contact_mask"].astype(np.int64)
+    env = np.abs(np.column_stack([tr[f"tau_env{j}"] for j in (1, 2, 3)]))
+    n, w = len(mask), ONSET_TICKS
+    out = {}
+    for bit in range(int(mask.max()).bit_length() if n else 0):
+        on = (mask >> bit) & 1
+        added = np.zeros(3)
+        for k in np.flatnonzero(np.diff(on) == 1) + 1:
+            stop = min(n, k + w)
+            others = mask[k - 1:stop] & ~(1 << bit)
+            if (others != others[0]).any():
+                continue  # another obstacle began or ended meanwhile: not this one's alone
+            added += env[k:stop].max(axis=0) - env[k - 1]
+        top = float(added.max())
+        if top > 0.0:
+            out[bit] = sum(1 << j for j in range(3) if added[j] >= share * top)
+    return out
+
+
+def contact_intervals(tr: dict[str, np.ndarray]) -> dict[int, list[tuple[float, float]]]:
+    """Per joint (1-3), the intervals in which the slave touches an obstacle that pushes that
+    joint (``obstacle_joints``: shaded in joint j's figure); where the trace has no per-obstacle
+    columns (an MCAP's), every contact on every joint."""
+    if "contact" not in tr:
+        return {j: [] for j in (1, 2, 3)}
+    if "contact_mask" not in tr or "tau_env1" not in tr:
+        every = intervals(tr["contact"] > 0.5, tr["t"])
+        return {j: every for j in (1, 2, 3)}
+    mask = tr["contact_mask"].astype(np.int64)
+    owners = obstacle_joints(tr)
+    out = {}
+    for j in (1, 2, 3):
+        bits = sum(1 << b for b, joints in owners.items() if joints >> (j - 1) & 1)
+        out[j] = intervals((mask & bits) != 0, tr["t"])
+    return out
 
 
 DPI = 110  # the figures' resolution
@@ -129,7 +174,7 @@ def load_matplotlib():
     return plt
 
 
-def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str):
+def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact, eps_deg: float, title: str):
     """Joint ``j``'s figure, laid out and drawn at once (``JointFigure``); returns ``path``."""
     return JointFigure(j, eps_deg, title).finish(path, tr, contact)
 
@@ -174,7 +219,7 @@ class JointFigure:
         ax.legend(loc="upper right", fontsize=8)
         for a in axes:
             a.grid(True, alpha=0.3)
-        axes[0].text(0.005, 0.95, "shaded: slave in contact", transform=axes[0].transAxes, fontsize=8,
+        axes[0].text(0.005, 0.95, f"shaded: the slave touches an obstacle that pushes joint {j}", transform=axes[0].transAxes, fontsize=8,
                      va="top", color="0.35")
         for a in axes:  # made last: a tick mark takes the axis' settings as they are when it is made
             a.xaxis.get_major_ticks(TICKS_AHEAD)
@@ -194,11 +239,14 @@ class JointFigure:
             if (legend := a.get_legend()) is not None:
                 legend.get_window_extent(renderer)
 
-    def finish(self, path, tr: dict[str, np.ndarray], contact: list):
-        """The data in (``tr``: the trace's columns; ``contact``: the slave's contact
-        intervals, shaded), the axes scaled to them, saved to ``path`` (a file name or a
-        binary file object; None: drawn, not saved); returns ``path``."""
+    def finish(self, path, tr: dict[str, np.ndarray], contact):
+        """The data in (``tr``: the trace's columns; ``contact``: the intervals to shade, a
+        list, or ``contact_intervals``'s per joint, of which this joint's), the axes scaled to
+        them, saved to ``path`` (a file name or a binary file object; None: drawn, not saved);
+        returns ``path``."""
         j, t = self.j, tr["t"]
+        if isinstance(contact, dict):
+            contact = contact[j]
         for key in ("q_m", "q_s", "e_m"):
             self.lines[key].set_data(*envelope(t, np.degrees(tr[f"{key}{j}"])))
         for key in ("tau_s", "tau_h"):  # N·m -> mN·m
