@@ -114,7 +114,8 @@ ONSET_TICKS = 80  # 50 ms at 1600 Hz: what a contact adds to the torque as it be
 def obstacle_joints(tr: dict[str, np.ndarray], share: float = 0.5) -> dict[int, int]:
     """Bit i of contact_mask (obstacle i) -> the joints it pushes, as a bit set (joint j: bit
     j - 1), from the trace itself: at each onset of obstacle i (its bit set while the others
-    stay as they were), how much |tau_env_j| grows over the next ``ONSET_TICKS`` ticks; the
+    stay as they were), how much |tau_env_j| grows over the next ``ONSET_TICKS`` ticks beyond
+    the trend it had over as many ticks before; the
     obstacle is joint j's where that, summed over its onsets, is at least ``share`` of its
     largest.  Onsets, not whole contacts: while several obstacles are touched, the others'
     torque changes too.  A joint wall pushes its joint only; a sponge pushes through J^T f,
@@ -128,11 +129,14 @@ def obstacle_joints(tr: dict[str, np.ndarray], share: float = 0.5) -> dict[int, 
         on = (mask >> bit) & 1
         added = np.zeros(3)
         for k in np.flatnonzero(np.diff(on) == 1) + 1:
-            stop = min(n, k + w)
-            others = mask[k - 1:stop] & ~(1 << bit)
-            if (others != others[0]).any():
+            stop, start = min(n, k + w), max(0, k - 1 - w)
+            others = mask[start:stop] & ~(1 << bit)
+            if (others != others[-1]).any():
                 continue  # another obstacle began or ended meanwhile: not this one's alone
-            added += env[k:stop].max(axis=0) - env[k - 1]
+            # what the others were doing goes on: their torque's trend before the onset, extended
+            slope = (env[k - 1] - env[start]) / (k - 1 - start) if k - 1 > start else np.zeros(3)
+            steps = np.arange(1, stop - k + 1)[:, None]
+            added += (env[k:stop] - env[k - 1] - slope * steps).max(axis=0)
         top = float(added.max())
         if top > 0.0:
             out[bit] = sum(1 << j for j in range(3) if added[j] >= share * top)
