@@ -198,7 +198,8 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert sv["delay_ms_each_way"] == 100 and not (tmp_path / "v" / "joint1.png").exists()
     assert sv["scheme"]["name"] == "wave" and "energy_generated_j" in sv["scheme"]
     header = (tmp_path / "v" / "trace.csv").read_text().splitlines()[0].split(",")
-    assert header[-5:] == ["energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3"]
+    assert header[-13:-8] == ["energy_m", "energy_s", "tau_env1", "tau_env2", "tau_env3"]
+    assert header[-8:] == ["tau_op1", "tau_op2", "tau_op3", "felt_op1", "felt_op2", "felt_op3", "op_state", "op_clock"]
     assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
     r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
