@@ -1,6 +1,7 @@
 """``teleop-sweep``: a grid of virtual runs, on this machine's processes or on Dask distributed.
 
     teleop-sweep --grid G.yaml --out DIR [--backend local|dask] [--workers N] [--scheduler tcp://HOST:PORT]
+    teleop-sweep --resume DIR [...]      # a sweep cut short: only the points it lacks
 
 The grid file (docs/sweep.md)::
 
@@ -22,7 +23,9 @@ YAML is written and read back by the project's strict readers, so a bad value fa
 point with the reader's message (file and field) while the rest go on. Writes
 ``DIR/results.csv`` (one row per point in grid order: the grid keys, ``error``, the
 figures of merit, then ``wall_s``), ``DIR/results.json``, heatmaps and ``DIR/report.md``.
-The same grid gives the same results.csv on every backend, wall times aside.
+The same grid gives the same results.csv on every backend, wall times aside.  While the
+sweep runs, results.csv gets a row as each point finishes: Ctrl-C (or SIGTERM) stops the
+workers, keeps those rows and exits 130 (143); ``--resume DIR`` runs the rest.
 """
 
 from __future__ import annotations
@@ -41,13 +44,15 @@ from pathlib import Path
 import yaml
 
 from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
-from .sweep_report import METRICS, heatmaps, write_report, write_results
+from .interrupts import Interrupted, catch_signals, children_ignore_interrupts, ignore_signals, worker_init
+from .sweep_report import METRICS, ResultsLog, heatmaps, read_done, write_report, write_results
 
 RUN_KEYS = ("jitter_ms", "loss", "seed")          # arguments of run_virtual, not YAML
 SCENARIO_TOP = ("name", "duration_s", "delay_ms", "startup_s", "operator", "obstacles", "model_error",
                 "slave_start_deg")
 SIDE_TOP = ("rate_hz", "control", "estimator", "model", "device", "network")
 EXIT_FAILED_POINTS = 1
+GRID_COPY = "grid.yaml"  # the grid, kept in the output directory for --resume
 
 
 class GridError(Exception):
@@ -206,60 +211,93 @@ def _done(i: int, n: int, pt: dict, row: dict, bar, log) -> None:
         log(f"[{i}/{n}] {json.dumps(pt)}: {row['error'] or 'ok'} ({row['wall_s']:.1f} s)")
 
 
-def run_local(shared, pts, workers, quiet, log) -> list[dict]:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    rows: list[dict | None] = [None] * len(pts)
-    bar = _bar(len(pts), quiet)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futs = {pool.submit(run_point, shared, p): i for i, p in enumerate(pts)}
-        for k, fut in enumerate(as_completed(futs), 1):
-            i = futs[fut]
-            rows[i] = fut.result()
-            _done(k, len(pts), pts[i], rows[i], bar, log)
-    if bar is not None:
-        bar.close()
-    return rows  # type: ignore[return-value]
+def _indexed(task):
+    shared, i, point = task
+    return i, run_point(shared, point)
 
 
-def run_dask(shared, pts, workers, scheduler, quiet, log) -> list[dict]:
+def run_local(shared, pts, todo, workers, quiet, log, on_row) -> None:
+    """The points ``todo`` (indices into ``pts``) on a pool of processes; ``on_row(i, row)``
+    as each finishes.  The workers never see Ctrl-C (``interrupts``); on ``Interrupted`` they
+    are terminated, the finished rows being logged already."""
+    import multiprocessing
+    bar = _bar(len(todo), quiet)
+    with children_ignore_interrupts():
+        pool = multiprocessing.get_context().Pool(workers, initializer=worker_init)
+    try:
+        tasks = [(shared, i, pts[i]) for i in todo]
+        for k, (i, row) in enumerate(pool.imap_unordered(_indexed, tasks), 1):
+            on_row(i, row)
+            _done(k, len(todo), pts[i], row, bar, log)
+        pool.close()
+    except BaseException:
+        ignore_signals()  # the cleanup is not cut short by a second Ctrl-C
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+        if bar is not None:
+            bar.close()
+
+
+def run_dask(shared, pts, todo, workers, scheduler, quiet, log, on_row) -> None:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise GridError("--backend dask needs Dask distributed: pip install 'omni-teleop[sweep]' "
                         "(or pip install distributed)") from None
-    cluster = None
-    if scheduler:
-        client = Client(scheduler, timeout="20s")
-    else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
+    cluster = client = None
+    bar = None
+    futs: list = []
     try:
+        with children_ignore_interrupts(exec_children=True):  # the LocalCluster's workers: Ctrl-C is ours
+            if scheduler:
+                client = Client(scheduler, timeout="20s")
+            else:
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+                client = Client(cluster)
         log(f"dask: {len(client.scheduler_info()['workers'])} workers at {client.scheduler.address}")
         remote = client.scatter(shared, broadcast=True)
-        futs = client.map(run_point, [remote] * len(pts), pts, pure=False)
-        index = {f.key: i for i, f in enumerate(futs)}
-        rows: list[dict | None] = [None] * len(pts)
-        bar = _bar(len(pts), quiet)
+        futs = client.map(run_point, [remote] * len(todo), [pts[i] for i in todo], pure=False)
+        index = {f.key: i for i, f in zip(todo, futs)}
+        bar = _bar(len(todo), quiet)
         for k, fut in enumerate(as_completed(futs), 1):
             i = index[fut.key]
             try:
-                rows[i] = fut.result()
+                row = fut.result()
             except Exception as exc:  # a worker lost with the point on it
-                rows[i] = {"error": f"{type(exc).__name__}: {exc}"[:500], "wall_s": 0.0}
-            _done(k, len(pts), pts[i], rows[i], bar, log)
+                row = {"error": f"{type(exc).__name__}: {exc}"[:500], "wall_s": 0.0}
+            on_row(i, row)
+            _done(k, len(todo), pts[i], row, bar, log)
+    except BaseException:
+        ignore_signals()
+        if client is not None and futs:  # the points still running are cancelled as the client
+            try:                         # leaves: each worker's warning of it is no news
+                client.run(_quiet_worker, wait=True)
+            except Exception:
+                pass
+        raise
+    finally:
         if bar is not None:
             bar.close()
-        return rows  # type: ignore[return-value]
-    finally:
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
 
 
+def _quiet_worker() -> None:
+    import logging
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="teleop-sweep", description=__doc__.split("\n\n")[0])
-    p.add_argument("--grid", required=True, help="grid YAML (docs/sweep.md)")
-    p.add_argument("--out", required=True, help="output directory: results.csv, heatmaps, report.md")
+    p.add_argument("--grid", help="grid YAML (docs/sweep.md); with --resume, the grid.yaml kept in DIR by default")
+    p.add_argument("--out", help="output directory: results.csv (a row as each point finishes), heatmaps, report.md")
+    p.add_argument("--resume", metavar="DIR", help="a sweep's directory, cut short (Ctrl-C, a kill): run only the "
+                   "points its results.csv does not hold, then write everything as a whole sweep does")
     p.add_argument("--backend", choices=("local", "dask"), default="local")
     p.add_argument("--workers", type=int, default=None, help="processes or Dask workers (default: the CPUs)")
     p.add_argument("--scheduler", help="with --backend dask: an existing cluster's scheduler, tcp://HOST:PORT "
@@ -271,6 +309,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        with catch_signals():
+            return _sweep(args)
+    except Interrupted as exc:  # before any point ran (the grid, the cluster's start)
+        print(f"teleop-sweep: interrupted ({exc.name}) before any point finished", file=sys.stderr)
+        return exc.exit_code
+
+
+def _sweep(args) -> int:
+    if args.grid is None and args.resume is None:
+        print("teleop-sweep: --grid is required (or --resume DIR, a sweep's directory)", file=sys.stderr)
+        return EXIT_CONFIG
+    if args.out is None and args.resume is None:
+        print("teleop-sweep: --out is required (or --resume DIR)", file=sys.stderr)
+        return EXIT_CONFIG
+    if args.out is not None and args.resume is not None and Path(args.out) != Path(args.resume):
+        print("teleop-sweep: --out and --resume name two directories; --resume DIR writes into DIR", file=sys.stderr)
+        return EXIT_CONFIG
     if args.workers is not None and args.workers < 1:
         print(f"teleop-sweep: --workers must be at least 1, got {args.workers}", file=sys.stderr)
         return EXIT_CONFIG
@@ -278,38 +334,76 @@ def main(argv: list[str] | None = None) -> int:
         print("teleop-sweep: --scheduler needs --backend dask", file=sys.stderr)
         return EXIT_CONFIG
     try:
-        grid = read_grid(args.grid)
-        out = output_dir(args.out)
+        if args.resume is not None:
+            out = Path(args.resume)
+            grid_file = args.grid or str(out / GRID_COPY)
+            if not (out / "results.csv").is_file():
+                raise ConfigError(str(out / "results.csv"), "(file)", "not found: --resume takes the directory of "
+                                  "a sweep that was started (its --out)")
+            grid = read_grid(grid_file)
+        else:
+            grid = read_grid(args.grid)
+            out = output_dir(args.out)
+        pts = points(grid)
+        keys = list(grid["grid"])
+        done = read_done(out, keys, pts) if args.resume is not None else {}
+        _keep_grid(grid["path"], out / GRID_COPY)
     except ConfigError as exc:
         print(f"teleop-sweep: {exc}", file=sys.stderr)
         return EXIT_CONFIG
-    pts = points(grid)
-    keys = list(grid["grid"])
-    workers = args.workers or min(len(pts), os.cpu_count() or 1)
+    except OSError as exc:
+        print(f"teleop-sweep: cannot write into {out}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    todo = [i for i in range(len(pts)) if i not in done]
+    workers = args.workers or max(1, min(len(todo), os.cpu_count() or 1))
 
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
+    if done:
+        log(f"resuming {out}: {len(done)} of {len(pts)} points done, {len(todo)} to run")
+    rows: dict[int, dict] = dict(done)
+    results = ResultsLog(out, keys, [(pts[i], rows[i]) for i in sorted(done)])
+
+    def on_row(i: int, row: dict) -> None:
+        rows[i] = row
+        results.add(pts[i], row)
     shared = prepare(grid)
     t0 = time.perf_counter()
     try:
-        if args.backend == "local":
-            rows = run_local(shared, pts, workers, args.quiet, log)
-        else:
-            rows = run_dask(shared, pts, workers, args.scheduler, args.quiet, log)
+        if todo and args.backend == "local":
+            run_local(shared, pts, todo, workers, args.quiet, log, on_row)
+        elif todo:
+            run_dask(shared, pts, todo, workers, args.scheduler, args.quiet, log, on_row)
+    except Interrupted as exc:
+        results.close()
+        print(f"teleop-sweep: interrupted ({exc.name}): {len(rows)} of {len(pts)} points in {out / 'results.csv'}; "
+              f"teleop-sweep --resume {out} runs the other {len(pts) - len(rows)}", file=sys.stderr)
+        return exc.exit_code
     except GridError as exc:
         print(f"teleop-sweep: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     except OSError as exc:  # an unreachable scheduler
         print(f"teleop-sweep: cannot reach the Dask scheduler {args.scheduler}: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    finally:
+        results.close()
     wall = time.perf_counter() - t0
-    write_results(out, keys, pts, rows)
-    figures = [] if args.no_figures else heatmaps(out, keys, pts, rows)
-    write_report(out, grid, keys, pts, rows, figures, args.backend, wall, workers)
-    failed = sum(1 for r in rows if r.get("error"))
-    log(f"{len(pts)} points in {wall:.1f} s ({60.0 * len(pts) / wall:.1f} per minute), {failed} failed; wrote "
-        f"{out / 'results.csv'}")
+    ignore_signals()  # complete: the files are written whole, a late Ctrl-C waits for them
+    ordered = [rows[i] for i in range(len(pts))]
+    write_results(out, keys, pts, ordered)
+    figures = [] if args.no_figures else heatmaps(out, keys, pts, ordered)
+    write_report(out, grid, keys, pts, ordered, figures, args.backend, wall, workers)
+    failed = sum(1 for r in ordered if r.get("error"))
+    log(f"{len(todo)} points in {wall:.1f} s ({60.0 * len(todo) / max(wall, 1e-9):.1f} per minute), {failed} failed; "
+        f"wrote {out / 'results.csv'}")
     return EXIT_FAILED_POINTS if failed else 0
+
+
+def _keep_grid(src: str, dst: Path) -> None:
+    """The grid file beside the results: ``--resume DIR`` reads it from there."""
+    if dst.exists() and os.path.samefile(src, dst):
+        return
+    dst.write_bytes(Path(src).read_bytes())
 
 
 if __name__ == "__main__":

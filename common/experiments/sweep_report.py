@@ -4,7 +4,9 @@ order), the heatmaps and report.md (docs/sweep.md)."""
 from __future__ import annotations
 
 import csv
+import io
 import json
+import os
 from pathlib import Path
 
 METRICS = ("energy_generated_j", "energy_final_master_j", "energy_final_slave_j", "gap_after_contact_deg",
@@ -22,15 +24,89 @@ def _cell(v) -> str:
     return str(v)
 
 
+HEADER_TAIL = ["error", *METRICS, "wall_s"]
+
+
+def _csv_line(cells: list[str]) -> bytes:
+    buf = io.StringIO()
+    csv.writer(buf).writerow(cells)
+    return buf.getvalue().encode()
+
+
+def _line(keys: list[str], p: dict, r: dict) -> bytes:
+    return _csv_line([_cell(p[k]) for k in keys] + [r.get("error", "")] + [_cell(r.get(m)) for m in METRICS]
+                     + [_cell(r.get("wall_s"))])
+
+
+def _replace(path: Path, data: bytes) -> None:
+    """``path`` holds ``data`` or what it held before, never a part (a Ctrl-C, a full disk)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
 def write_results(out: Path, keys: list[str], pts: list[dict], rows: list[dict]) -> None:
-    header = keys + ["error"] + list(METRICS) + ["wall_s"]
-    with open(out / "results.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for p, r in zip(pts, rows):
-            w.writerow([_cell(p[k]) for k in keys] + [r.get("error", "")] + [_cell(r.get(m)) for m in METRICS]
-                       + [_cell(r.get("wall_s"))])
-    (out / "results.json").write_text(json.dumps([{"point": p, **r} for p, r in zip(pts, rows)], indent=1))
+    """results.csv in grid order (it replaces the file the points were logged to as they
+    finished) and results.json."""
+    _replace(out / "results.csv", _csv_line(keys + HEADER_TAIL) + b"".join(_line(keys, p, r) for p, r in zip(pts, rows)))
+    _replace(out / "results.json", json.dumps([{"point": p, **r} for p, r in zip(pts, rows)], indent=1).encode())
+
+
+class ResultsLog:
+    """results.csv while the sweep runs: a row appended as each point finishes (in the order
+    they finish), each with one ``os.write`` of the whole line, so a Ctrl-C or a kill keeps
+    every finished point and never half a row.  ``done``: rows already there (a resumed
+    sweep), written first."""
+
+    def __init__(self, out: Path, keys: list[str], done: list[tuple[dict, dict]]) -> None:
+        self.keys = keys
+        path = out / "results.csv"
+        _replace(path, _csv_line(keys + HEADER_TAIL) + b"".join(_line(keys, p, r) for p, r in done))
+        self.fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+
+    def add(self, p: dict, r: dict) -> None:
+        os.write(self.fd, _line(self.keys, p, r))
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def _value(text: str):
+    if text == "":
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def read_done(out: Path, keys: list[str], pts: list[dict]) -> dict[int, dict]:
+    """The points results.csv already holds (``--resume``), by their index in ``pts``;
+    ConfigError when the file is not this grid's."""
+    from ..settings.reader import ConfigError
+    path = out / "results.csv"
+    try:
+        with open(path, newline="") as f:
+            table = list(csv.reader(f))
+    except OSError as exc:
+        raise ConfigError(str(path), "(file)", f"cannot be read to resume: {exc.strerror or exc}") from None
+    if not table or table[0] != keys + HEADER_TAIL:
+        raise ConfigError(str(path), "header", "is not this grid's (keys " + ", ".join(keys) + "): resume with the "
+                          "grid the sweep ran")
+    index = {tuple(_cell(p[k]) for k in keys): i for i, p in enumerate(pts)}
+    done: dict[int, dict] = {}
+    for cells in table[1:]:
+        if len(cells) != len(table[0]):
+            continue  # (a row cut short: run again)
+        i = index.get(tuple(cells[:len(keys)]))
+        if i is None:
+            continue  # a point this grid no longer has
+        rest = cells[len(keys):]
+        row = {"error": rest[0], **{m: _value(v) for m, v in zip(METRICS, rest[1:-1])}, "wall_s": _value(rest[-1])}
+        done[i] = row
+    return done
 
 
 def heatmaps(out: Path, keys: list[str], pts: list[dict], rows: list[dict]) -> list[str]:

@@ -1,0 +1,86 @@
+"""Ctrl-C and SIGTERM in the experiment commands: an exception at a point the command chooses,
+never a traceback, and the shell's exit code (128 + the signal: 130 for SIGINT, 143 for SIGTERM).
+
+``catch_signals()`` turns both signals into ``Interrupted`` in the main thread (SIGINT's
+default is KeyboardInterrupt, SIGTERM's is death without a word: neither leaves the run's
+files whole).  ``children_ignore_interrupts()`` is held while worker processes are started:
+a terminal's Ctrl-C goes to the whole foreground process group, and a worker must not die
+with a traceback of its own; the parent decides when they stop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived; ``exit_code`` is what the command returns."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        self.name = signal.Signals(signum).name
+        super().__init__(self.name)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+def _raise(signum, frame):
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def catch_signals():
+    """SIGINT and SIGTERM raise ``Interrupted`` inside the block (main thread only; elsewhere
+    the block runs with the handlers as they are)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _raise) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def ignore_signals() -> None:
+    """From here on this process ignores SIGINT and SIGTERM (a command that is cleaning up
+    after the first one: a second Ctrl-C must not cut the cleanup short)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def children_ignore_interrupts(exec_children: bool = False):
+    """SIGINT kept from the processes started inside the block.  Forked children
+    (``exec_children`` False): SIGINT blocked meanwhile; they inherit the mask, and this
+    process gets a Ctrl-C of the meantime when the block ends (a blocked signal waits).
+    Children that exec a new interpreter (Dask's nannies spawn theirs, and the spawn resets
+    the mask): SIGINT ignored meanwhile, a disposition that survives ``exec`` and that Python
+    keeps; a Ctrl-C during the block (the cluster's start) is then lost, and asked again."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    if exec_children:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, old)
+        return
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def worker_init() -> None:
+    """A pool worker's initializer: Ctrl-C is the parent's to handle; SIGTERM (the parent's
+    ``terminate``) ends the worker at once, silently."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
