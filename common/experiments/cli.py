@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
+from .interrupts import Interrupted, StopRequest
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -46,21 +47,28 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    # a virtual run's trace.csv and figures are made by a process of its own: started first,
-    # it imports numpy and matplotlib while this one imports its modules and reads the files
-    writer = TraceWriter(Path(args.out), figures=not args.no_figures) if args.mode == "virtual" else None
+    request = StopRequest()  # Ctrl-C, SIGTERM: an end, never a traceback (interrupts.py)
+    writer = None
     try:
-        code = _run(args, writer)
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
+        with request.installed():
+            # a virtual run's trace.csv and figures are made by a process of its own: started first,
+            # it imports numpy and matplotlib while this one imports its modules and reads the files
+            writer = TraceWriter(Path(args.out), figures=not args.no_figures) if args.mode == "virtual" else None
+            try:
+                code = _run(args, writer, request)
+            except BaseException:
+                if writer is not None:
+                    writer.abort()
+                raise
+    except Interrupted as exc:  # before the run began (or while a realtime run's daemons started)
+        print(f"teleop-experiment: interrupted ({exc.name}) before the run began; nothing written", file=sys.stderr)
+        return exc.exit_code
     if code != 0 and writer is not None and writer.proc.returncode is None:
         writer.abort()
     return code
 
 
-def _run(args, writer: TraceWriter | None) -> int:
+def _run(args, writer: TraceWriter | None, request: StopRequest) -> int:
     from ..model import compiled
     from ..settings.network import read_net
     from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir  # (numpy and the rest: after the writer starts)
@@ -84,7 +92,7 @@ def _run(args, writer: TraceWriter | None) -> int:
             read_net(cfg.extra.get("network"), cfg.role, cfg.path)
         if args.mode == "realtime":
             from .realtime import run_realtime
-            return run_realtime(args, scenario, mcfg, scfg)
+            return run_realtime(args, scenario, mcfg, scfg, request)
         assert writer is not None
         if mcfg.backend != "simulated" or scfg.backend != "simulated":
             raise ConfigError(mcfg.path if mcfg.backend != "simulated" else scfg.path, "device.backend",
@@ -98,10 +106,11 @@ def _run(args, writer: TraceWriter | None) -> int:
                  compiled.status())
         if stale := compiled.stale_warning():
             log.warning("%s", stale)
-        writer.begin(figure_header(scenario.name, delay_ms, mcfg.thresholds.eps))
+        writer.begin(figure_header(scenario.name, delay_ms, mcfg.thresholds.eps, scenario.duration_s))
+        request.defer()  # from here a signal ends the loop where it is, and the files are written whole
         res = run_virtual(scenario, mcfg, scfg, delay_ms, progress=not args.quiet and sys.stderr.isatty(),
                           extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows,
-                          on_end=writer.end)
+                          on_end=writer.end, stop=request)
     except ConfigError as exc:
         print(f"teleop-experiment: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -119,6 +128,11 @@ def _run(args, writer: TraceWriter | None) -> int:
         record(Path(args.record), res, scenario, mcfg, out / "trace.csv")
     for f in res.summary["faults"]:
         log.error("%s", f)
+    if res.summary["interrupted"]:
+        print(f"teleop-experiment: interrupted ({request.name}) at {res.summary['simulated_s']:g} s of "
+              f"{scenario.duration_s:g} s simulated ({res.wall_s:.1f} s wall); wrote {out} (summary.json says "
+              "interrupted: true)", file=sys.stderr)
+        return request.exit_code
     log.info("%d ticks in %.2f s wall (%.1fx real time); wrote %s", res.summary["ticks"], res.wall_s,
              res.summary["speed_x_realtime"] or 0.0, out)
     return 0

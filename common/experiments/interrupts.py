@@ -84,3 +84,46 @@ def worker_init() -> None:
     ``terminate``) ends the worker at once, silently."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+class StopRequest:
+    """SIGINT and SIGTERM for a command with a loop that can stop between steps: ``Interrupted``
+    is raised until ``defer()`` (the loop has begun), and only recorded after it; the loop
+    asks ``stop_request()`` (true once a signal came) and ends where it is, its files whole.
+    Install with ``with request.installed():`` (main thread)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.deferring = False
+
+    def __call__(self) -> bool:
+        return self.signum is not None
+
+    def defer(self) -> None:
+        self.deferring = True
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + (self.signum or 0)
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum else ""
+
+    def _handler(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        if not self.deferring:
+            raise Interrupted(signum)
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        old = {s: signal.signal(s, self._handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield self
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)

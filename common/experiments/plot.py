@@ -71,11 +71,26 @@ def envelope(t: np.ndarray, y: np.ndarray, points: int = ENVELOPE_POINTS) -> tup
     return t[idx], y[idx]
 
 
-def figure_header(scenario: str, delay_ms_each_way: float, eps_rad) -> dict:
-    """What the figures take from a run's summary (its name, delay and thresholds), as the
-    summary has it (``metrics.summarize``): for a writer that draws before the summary exists."""
-    return {"scenario": scenario, "delay_ms_each_way": delay_ms_each_way,
+def figure_header(scenario: str, delay_ms_each_way: float, eps_rad, duration_s: float | None = None) -> dict:
+    """What the figures take from a run's summary (its name, delay, thresholds and planned
+    duration), as the summary has it (``metrics.summarize``): for a writer that draws before
+    the summary exists."""
+    head = {"scenario": scenario, "delay_ms_each_way": delay_ms_each_way,
             "joints": {f"joint{j + 1}": {"threshold_deg": round(math.degrees(eps_rad[j]), 4)} for j in range(3)}}
+    if duration_s is not None:
+        head["duration_s"] = duration_s
+    return head
+
+
+def cut_short_note(summary: dict, t: np.ndarray) -> str | None:
+    """The words a cut-short run's figures carry: its summary says ``interrupted``, or its
+    trace ends before the planned duration (a writer that drew before the summary existed)."""
+    planned = summary.get("duration_s")
+    reached = float(t[-1]) if len(t) else 0.0
+    if summary.get("interrupted") or (planned is not None and reached < float(planned) - 0.05):
+        return (f"INTERRUPTED at t = {reached:.1f} s" + (f" of {float(planned):g} s" if planned is not None else "")
+                + ": the run was cut short")
+    return None
 
 
 def figure_labels(summary: dict, name: str = "", thresholds_deg: tuple[float, float, float] | None = None,
@@ -104,7 +119,8 @@ def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     eps, title = figure_labels(summary, out.name, thresholds_deg, title)
     contact = contact_intervals(tr)
-    return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title) for j in (1, 2, 3)]
+    note = cut_short_note(summary, tr["t"])
+    return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title, note) for j in (1, 2, 3)]
 
 
 def contact_intervals(tr: dict[str, np.ndarray]) -> list[tuple[float, float]]:
@@ -129,9 +145,10 @@ def load_matplotlib():
     return plt
 
 
-def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str):
+def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact: list, eps_deg: float, title: str,
+               note: str | None = None):
     """Joint ``j``'s figure, laid out and drawn at once (``JointFigure``); returns ``path``."""
-    return JointFigure(j, eps_deg, title).finish(path, tr, contact)
+    return JointFigure(j, eps_deg, title).finish(path, tr, contact, note)
 
 
 # the tick marks made with a figure's layout, per axis: about what its draw uses (matplotlib
@@ -194,11 +211,16 @@ class JointFigure:
             if (legend := a.get_legend()) is not None:
                 legend.get_window_extent(renderer)
 
-    def finish(self, path, tr: dict[str, np.ndarray], contact: list):
+    def finish(self, path, tr: dict[str, np.ndarray], contact: list, note: str | None = None):
         """The data in (``tr``: the trace's columns; ``contact``: the slave's contact
         intervals, shaded), the axes scaled to them, saved to ``path`` (a file name or a
-        binary file object; None: drawn, not saved); returns ``path``."""
+        binary file object; None: drawn, not saved); returns ``path``.  ``note``: a run cut
+        short says so across the top axes (``cut_short_note``)."""
         j, t = self.j, tr["t"]
+        if note:
+            self.axes[0].text(0.5, 0.5, note, transform=self.axes[0].transAxes, ha="center", va="center",
+                              fontsize=12, color="tab:red", weight="bold",
+                              bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "tab:red"})
         for key in ("q_m", "q_s", "e_m"):
             self.lines[key].set_data(*envelope(t, np.degrees(tr[f"{key}{j}"])))
         for key in ("tau_s", "tau_h"):  # N·m -> mN·m

@@ -64,7 +64,10 @@ class TraceWriter:
         try:  # bufsize 0: every frame is on the pipe when _send returns
             self.proc = subprocess.Popen([sys.executable, "-m", __name__, str(out), str(self.shared)]
                                          + (["--figures"] if figures else []), bufsize=0, pass_fds=(self.shared,),
-                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                         # its own session: a terminal's Ctrl-C is the parent's to
+                                         # handle (it ends the run, then the writer its files)
+                                         start_new_session=True)
         except BaseException:
             os.close(self.shared)
             raise
@@ -211,7 +214,7 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
     draws and saves.  Its fonts are its own (matplotlib empties its font cache in a forked
     child, and the warm-up drew at another dpi than the figures': nothing it measured is
     reused here).  Returns its pid and the pipe's write end."""
-    from .plot import JointFigure, contact_intervals, figure_labels
+    from .plot import JointFigure, contact_intervals, cut_short_note, figure_labels
     from .trace import TRACE_COLUMNS
     eps, title = figure_labels(header, out.name)
     wait, go = os.pipe()
@@ -235,7 +238,7 @@ def _figure_worker(out: Path, shared: int, header: dict, j: int) -> tuple[int, i
             view = mmap.mmap(shared, n, access=mmap.ACCESS_READ) if n else b""
             rows = np.frombuffer(view, dtype=float).reshape(-1, len(TRACE_COLUMNS))
             tr = {c: rows[:, i] for i, c in enumerate(TRACE_COLUMNS)}
-            fig.finish(out / f"joint{j}.png", tr, contact_intervals(tr))
+            fig.finish(out / f"joint{j}.png", tr, contact_intervals(tr), cut_short_note(header, tr["t"]))
         else:  # the writer failed before the rows were complete (its reason is its own)
             code = 1
     except BaseException as exc:  # its reason, for the parent's error

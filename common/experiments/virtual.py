@@ -79,7 +79,7 @@ def _hand_on(on_rows, rows: bytearray, start: int) -> None:
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
                 delay_ms: float | None = None, progress: bool = False, extra: bool = False,
                 jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None, on_rows=None,
-                tamper=None, on_end=None) -> RunResult:
+                tamper=None, on_end=None, stop=None) -> RunResult:
     """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
     (``RunResult.extra``, ``EXTRA_COLUMNS``).  ``jitter_ms``, ``loss``, ``seed``: the delay
     lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
@@ -91,7 +91,10 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     figures are finished meanwhile.
     ``tamper(way, datagram, t)``: a man in the middle at each receiver, ``way`` being
     ``"master->slave"`` or ``"slave->master"``: it sees every datagram the link delivers, as
-    bytes, and returns what is handed to the receiving side (changed or not), or None to drop it."""
+    bytes, and returns what is handed to the receiving side (changed or not), or None to drop it.
+    ``stop()``: asked after every span of ticks (4096, 2.6 s simulated at 1600 Hz); True ends
+    the run there, cut short (a Ctrl-C): the result is that of the ticks made, its summary
+    saying ``interrupted: true`` with the simulated and wall time reached."""
     if master_cfg.rate_hz != slave_cfg.rate_hz:
         raise ConfigError(slave_cfg.path, "rate_hz",
                           f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
@@ -136,11 +139,15 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         # in spans of 4096 ticks (the compiled loop's), with the rows handed on after each;
         # one tick at a time when a probe reads the cores after every tick
         span = 1 if probe is not None else 4096
+        planned = n
         for i0 in range(0, n, span):
             i1 = min(n, i0 + span)
             lock.run(i0, i1, rows, append_row, xrows)
             if probe is not None:
                 probe(i0 * dt, master, slave)
+            if stop is not None and i1 < n and (i1 & 4095) == 0 and stop():
+                n = i1  # cut short here: the run is the ticks made
+                break
             if (i1 & 4095) == 0 and i1 < n:
                 if on_rows is not None:
                     _hand_on(on_rows, rows, sent)
@@ -169,7 +176,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     summary.update({
         "scenario": scenario.name, "mode": "virtual", "delay_ms_each_way": delay_s * 1000.0,
         "rate_hz": rate, "ticks": n, "duration_s": scenario.duration_s,
-        "wall_s": round(wall, 3), "speed_x_realtime": round(scenario.duration_s / wall, 2) if wall > 0 else None,
+        "interrupted": n < planned, "simulated_s": round(n * dt, 6),
+        "wall_s": round(wall, 3), "speed_x_realtime": round(n * dt / wall, 2) if wall > 0 else None,
         "faults": master.fault_log + slave.fault_log, "startup_s": scenario.startup_s,
         "contact_quality": contact_quality(rec, scenario.obstacles, max(slave_cfg.simulated.torque_limit)),
         "scheme": {"name": master_cfg.scheme.name, "jitter_ms": jitter_ms, "loss": loss,
