@@ -85,7 +85,7 @@ def figure_header(scenario: str, delay_ms_each_way: float, eps_rad, duration_s: 
 def cut_short_note(summary: dict, t: np.ndarray) -> str | None:
     """The words a cut-short run's figures carry: its summary says ``interrupted``, or its
     trace ends before the planned duration (a writer that drew before the summary existed)."""
-    planned = summary.get("duration_s")
+    planned = summary.get("planned_duration_s", summary.get("duration_s"))
     reached = float(t[-1]) if len(t) else 0.0
     if summary.get("interrupted") or (planned is not None and reached < float(planned) - 0.05):
         return (f"INTERRUPTED at t = {reached:.1f} s" + (f" of {float(planned):g} s" if planned is not None else "")

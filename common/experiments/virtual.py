@@ -175,8 +175,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     mc, sc = master.endpoint.counters, slave.endpoint.counters
     summary.update({
         "scenario": scenario.name, "mode": "virtual", "delay_ms_each_way": delay_s * 1000.0,
-        "rate_hz": rate, "ticks": n, "duration_s": scenario.duration_s,
-        "interrupted": n < planned, "simulated_s": round(n * dt, 6),
+        "rate_hz": rate, "ticks": n, "duration_s": scenario.duration_s if n == planned else round(n * dt, 6),
+        "interrupted": n < planned, "planned_duration_s": scenario.duration_s, "simulated_s": round(n * dt, 6),
         "wall_s": round(wall, 3), "speed_x_realtime": round(n * dt / wall, 2) if wall > 0 else None,
         "faults": master.fault_log + slave.fault_log, "startup_s": scenario.startup_s,
         "contact_quality": contact_quality(rec, scenario.obstacles, max(slave_cfg.simulated.torque_limit)),

@@ -30,6 +30,24 @@ from .telemetry import Telemetry, daemon_summary, status_record, write_json_atom
 
 # datagrams read per wake-up at most: a flood cannot hold the loop, the rest waits in the queue
 READ_BATCH = 256
+FOXGLOVE_HOST = "127.0.0.1"  # where the live view is served (mcap_trace.FoxgloveSink)
+
+
+def claim_tcp_port(host: str, port: int, flag: str) -> None:
+    """StartError naming the port when a server cannot listen on it (another process does).
+    The port is bound and let go here, at the start, so that the writer process that serves
+    it later finds it free but for a race with a new-comer (which the writer's own failure,
+    ending the daemon non-zero, then reports)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: TIME_WAIT is no owner
+        s.bind((host, port))
+        s.listen(1)
+    except OSError as exc:
+        hint = " (the port is in use: is another daemon or viewer serving it?)" if exc.errno == errno.EADDRINUSE else ""
+        raise StartError(f"cannot serve {flag} {port} on {host}: {exc.strerror or exc}{hint}") from None
+    finally:
+        s.close()
 
 
 class Daemon:
@@ -46,6 +64,37 @@ class Daemon:
         self.delay_line = net.faults.delay_line()
         self.recorder = None
         self._status_writer = None
+        self.sock: socket.socket | None = None
+        self._family = socket.AF_INET6 if ":" in net.listen[0] else socket.AF_INET
+        self.rcvbuf: int | None = None
+        self._sock_inode: int | None = None
+        # every port claimed before any work (the trace writer, the device): a busy one is the
+        # one line of a refused start, exit 2
+        self.sock = self._bind()
+        try:
+            if run.foxglove_port:
+                claim_tcp_port(FOXGLOVE_HOST, run.foxglove_port, "--foxglove-port")
+            self._start_recorder(side, cfg, net, run)
+        except BaseException:
+            self.sock.close()
+            raise
+        self.peer_addr = None
+        self._next_resolve = self._next_resolve_log = 0.0
+        self.timer = None
+        self.stop_event: asyncio.Event | None = None
+        self.exit_reason = "running"
+        self.socket_errors = self.send_errors = 0
+        self.t_start = 0.0
+        self._next_status = 0.0
+        self._qos_fd: int | None = None
+        self.qos_held = False
+        self.rt_held = 0
+        self.kernel_drops: int | None = None
+        self.exception: str | None = None
+        self.exit_code = 0
+        self._next_wait_warning = 0.0
+
+    def _start_recorder(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
         if run.record or run.foxglove_port:
             spec = {"kind": "mcap" if (run.record or "").endswith(".mcap") else "csv", "role": self.name,
                     "columns": list(side.COLUMNS),
@@ -66,25 +115,6 @@ class Daemon:
                                               ("%.6f",) + side.FORMATS + ("%d",), spec=spec)
             except OSError as exc:
                 raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
-        self.sock: socket.socket | None = None
-        self.peer_addr = None
-        self._family = socket.AF_INET6 if ":" in net.listen[0] else socket.AF_INET
-        self._next_resolve = self._next_resolve_log = 0.0
-        self.timer = None
-        self.stop_event: asyncio.Event | None = None
-        self.exit_reason = "running"
-        self.socket_errors = self.send_errors = 0
-        self.t_start = 0.0
-        self._next_status = 0.0
-        self._qos_fd: int | None = None
-        self.qos_held = False
-        self.rt_held = 0
-        self._sock_inode: int | None = None
-        self.kernel_drops: int | None = None
-        self.rcvbuf: int | None = None
-        self.exception: str | None = None
-        self.exit_code = 0
-        self._next_wait_warning = 0.0
 
     # -- network ---------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
@@ -184,6 +214,10 @@ class Daemon:
         return "up" if self.side.link_ok else self.side.endpoint.link.value
 
     def _status(self, now: float) -> None:
+        if self.recorder is not None and self.recorder.failed:  # a recording asked for and not made
+            self.log.error("the recording stopped (%s): stopping", self.recorder.failure)
+            self.exit_code = 1
+            self.stop("record_error")
         self.telemetry.status_line(self.log, self.side.endpoint.counters, self.delay_line.dropped,
                                    self.delay_line.sent, self._link_word())
         self._next_status = now + 1.0
@@ -232,8 +266,9 @@ class Daemon:
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         self.stop_event = asyncio.Event()
-        sock = self._bind()
-        self.sock = sock
+        if self.sock is None:
+            self.sock = self._bind()
+        sock = self.sock
         loop.add_reader(sock.fileno(), self.on_readable)
         dev = self.side.device
         try:
@@ -325,6 +360,9 @@ class Daemon:
             self.sock.close()
         if self.recorder is not None:
             self.recorder.close()
+            if self.recorder.failed and not self.exit_code:  # never a silent loss of the recording
+                self.log.error("the recording is incomplete (%s)", self.recorder.failure)
+                self.exit_code = 1
         if self._qos_fd is not None:
             os.close(self._qos_fd)
             self._qos_fd = None

@@ -196,6 +196,17 @@ class TraceRecorder:
     def offloaded(self) -> bool:
         return self._pipe is not None
 
+    @property
+    def failed(self) -> bool:
+        """Rows asked for were lost: the writer is gone, or the disk refused them."""
+        return self._lost or bool(self.lost_on_disk) or self.write_error is not None
+
+    @property
+    def failure(self) -> str:
+        if self._lost:
+            return "the trace writer process ended early; its reason is the line it printed"
+        return f"{self.lost_on_disk} rows not written: {self.write_error}"
+
     def add(self, row: tuple, now: float) -> None:
         self._append(self._pack(*row), now)
 
@@ -320,7 +331,11 @@ def _writer_main(fd: int, fmt: str, spec: dict) -> int:
     size = row.size
     src = sys.stdin.buffer.raw
     out = os.fdopen(fd, "wb" if spec.get("kind") == "mcap" else "w", buffering=1 << 16)
-    sink = make_sink(spec, None if spec.get("no_file") else out, fmt, row)
+    try:
+        sink = make_sink(spec, None if spec.get("no_file") else out, fmt, row)
+    except Exception as exc:  # a live view that cannot be served (its port taken since the daemon's check)
+        sys.stderr.write(f"trace writer: cannot start: {exc}\n")
+        return 1
     pending = bytearray()
     lost = 0
     error: str | None = None
@@ -355,8 +370,11 @@ def _writer_main(fd: int, fmt: str, spec: dict) -> int:
     except OSError as exc:
         error = error or exc.strerror
     # the rows the failed flush held are among those lost; a row's worth is the unit here
-    sys.stdout.write(f"lost {lost} error {error or '-'}\n")
-    sys.stdout.flush()
+    try:
+        sys.stdout.write(f"lost {lost} error {error or '-'}\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # the daemon is gone (killed): nobody to tell, the file is whole
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
