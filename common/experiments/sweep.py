@@ -272,8 +272,11 @@ def run_dask(shared, pts, todo, workers, scheduler, quiet, log, on_row) -> None:
             _done(k, len(todo), pts[i], row, bar, log)
     except BaseException:
         ignore_signals()
-        if client is not None and futs:  # the points still running are cancelled as the client
-            try:                         # leaves: each worker's warning of it is no news
+        # the points still running are cancelled as the client leaves, and the cluster's comms
+        # close under running tasks: each worker's, nanny's and scheduler's note of it is no news
+        _quiet_worker()  # (a LocalCluster's nannies and scheduler log from this process)
+        if client is not None and futs:
+            try:
                 client.run(_quiet_worker, wait=True)
             except Exception:
                 pass
@@ -289,7 +292,7 @@ def run_dask(shared, pts, todo, workers, scheduler, quiet, log, on_row) -> None:
 
 def _quiet_worker() -> None:
     import logging
-    logging.getLogger("distributed").setLevel(logging.ERROR)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 def build_parser() -> argparse.ArgumentParser:
