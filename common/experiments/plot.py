@@ -1,5 +1,6 @@
-"""``teleop-plot DIR | RUN.mcap``: draw joint1.png .. joint3.png from DIR/trace.csv, or from an
-MCAP recording (next to it), in the layout of the paper's Figs 6-11.
+"""``teleop-plot DIR | RUN.mcap [--out DIR]``: draw joint1.png .. joint3.png in the layout of
+the paper's Figs 6-11, from DIR/trace.csv (into DIR) or from an MCAP recording (into the
+directory of the file, or --out DIR).
 
 Top: master and slave positions; middle: the master-side error e_m with the
 +-epsilon band; bottom: tau_s and tau_h.  Slave contact intervals are shaded.
@@ -22,12 +23,13 @@ from .trace import read_csv
 load_trace = read_csv  # one reader of trace files (a last line cut short is left out, with a warning)
 
 
-def load_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+def load_mcap(path: Path, progress=None) -> tuple[dict[str, np.ndarray], dict]:
     """The trace columns the figures use, from an MCAP of this project (master and slave
-    topics: the master's ticks, each paired with the slave message nearest in time)."""
+    topics: the master's ticks, each paired with the slave message nearest in time).
+    ``progress``: as ``mcap_trace.read_trace``'s."""
     from ..runtime.mcap_trace import read_trace
     from mcap.reader import make_reader
-    d = read_trace(path)
+    d = read_trace(path, progress)
     if "master" not in d or "slave" not in d:
         raise ValueError(f"{path}: needs both /master/* and /slave/* topics (a run of teleop-experiment)")
     m, s = d["master"], d["slave"]
@@ -108,11 +110,11 @@ def figure_labels(summary: dict, name: str = "", thresholds_deg: tuple[float, fl
 
 
 def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
-             source: Path | None = None) -> list[Path]:
+             source: Path | None = None, progress=None) -> list[Path]:
     """Draw joint1.png..joint3.png into ``out``, from ``source`` (an MCAP) or ``out/trace.csv``
     (with ``out/summary.json`` for the thresholds and the title, unless given)."""
     if source is not None and source.suffix == ".mcap":
-        tr, summary = load_mcap(source)
+        tr, summary = load_mcap(source, progress)
     else:
         tr = load_trace(out / "trace.csv")
         summary_path = out / "summary.json"
@@ -257,32 +259,60 @@ def warm_up() -> None:
     plt.close(fig)
 
 
+def _reading_bar(path: Path):
+    """What ``teleop-plot`` shows while it reads an MCAP: a bar on a terminal, a line in a pipe."""
+    def make(total):
+        if sys.stderr.isatty():
+            from .progress import terminal_bar
+            return terminal_bar(total, unit="msg", unit_scale=True, desc=f"reading {path.name}")
+        print(f"teleop-plot: reading {path}" + (f" ({total} messages)" if total else ""), file=sys.stderr, flush=True)
+        return None
+    return make
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="teleop-plot", description=__doc__.split("\n\n")[0].replace("``", ""),
+                                epilog="Prints the paths it wrote, one a line. Exit 2, with one line, when the "
+                                       "input is missing or not a trace of this project.")
+    p.add_argument("dir", metavar="DIR | RUN.mcap",
+                   help="experiment directory holding trace.csv (and summary.json), or an MCAP recording "
+                        "(teleop-experiment --record, a daemon's --record x.mcap)")
+    p.add_argument("--out", metavar="DIR", help="directory for joint1.png..joint3.png (created; default: DIR, or the MCAP "
+                                 "file's directory)")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="teleop-plot", description=__doc__.splitlines()[0])
-    p.add_argument("dir", help="experiment directory holding trace.csv (and summary.json), or a RUN.mcap")
-    args = p.parse_args(argv)
-    out = Path(args.dir)
-    if out.suffix == ".mcap":
-        if not out.is_file():
-            print(f"teleop-plot: {out}: file not found", file=sys.stderr)
-            return 2
-        try:
-            for path in plot_dir(out.parent, source=out):
-                print(path)
-        except ValueError as exc:
-            print(f"teleop-plot: {exc}", file=sys.stderr)
-            return 2
-        return 0
-    if not (out / "trace.csv").exists():
-        print(f"teleop-plot: {out / 'trace.csv'}: file not found", file=sys.stderr)
+    args = build_parser().parse_args(argv)
+    src = Path(args.dir)
+    mcap = src.suffix == ".mcap"
+    missing = src if mcap else src / "trace.csv"
+    if not missing.is_file():
+        print(f"teleop-plot: {missing}: file not found", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else (src.parent if mcap else src)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"teleop-plot: --out: cannot create the directory {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     try:
-        paths = plot_dir(out)
+        if mcap:
+            paths = plot_dir(out, source=src, progress=_reading_bar(src))
+        elif out != src:  # a trace directory drawn elsewhere: its summary for the labels
+            summary_path = src / "summary.json"
+            summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+            tr = load_trace(src / "trace.csv")
+            eps, title = figure_labels(summary, src.name)
+            contact, note = contact_intervals(tr), cut_short_note(summary, tr["t"])
+            paths = [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title, note) for j in (1, 2, 3)]
+        else:
+            paths = plot_dir(out)
     except ValueError as exc:  # a trace that is not one (its file and row named)
         print(f"teleop-plot: {exc}", file=sys.stderr)
         return 2
     except KeyError as exc:
-        print(f"teleop-plot: {out / 'trace.csv'}: no column {exc.args[0]} (not a trace of teleop-experiment)",
+        print(f"teleop-plot: {missing}: no column {exc.args[0]} (not a trace of teleop-experiment)",
               file=sys.stderr)
         return 2
     for path in paths:

@@ -123,18 +123,23 @@ def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, met
 
 def mcap_from_daemons(path: Path, master_csv: Path, slave_csv: Path, thresholds, metadata: dict,
                       obstacles=()) -> int:
-    """The two daemons' CSV traces (realtime mode) as one MCAP, each on its own clock."""
+    """The two daemons' CSV traces (realtime mode) as one MCAP, on their one clock (both
+    daemons ran on this host's CLOCK_MONOTONIC): the rows of both in time order, so that
+    every topic, /tf (which both write) included, goes forward in time."""
     from ..runtime.mcap_trace import McapSink, add_side_row
-    n = 0
+    sides = []
+    for role, csv in (("master", master_csv), ("slave", slave_csv)):
+        cols = read_csv(csv)
+        names = tuple(cols)
+        sides.append((role, names, np.column_stack([cols[c] for c in names]),
+                      thresholds if role == "master" else (0.0, 0.0, 0.0)))
+    times = np.concatenate([d[:, names.index("t")] for _, names, d, _ in sides])
+    which = np.concatenate([np.full(len(d), k) for k, (_, _, d, _) in enumerate(sides)])
+    at = np.concatenate([np.arange(len(d)) for _, _, d, _ in sides])
     with open(path, "wb") as f:
         sink = McapSink(f, ("master", "slave"), metadata=metadata, scene=_scene(obstacles))
-        for role, csv in (("master", master_csv), ("slave", slave_csv)):
-            cols = read_csv(csv)
-            names = tuple(cols)
-            data = np.column_stack([cols[c] for c in names])
-            thr = thresholds if role == "master" else (0.0, 0.0, 0.0)
-            for row in data:
-                add_side_row(sink, role, names, tuple(row), thr)
+        for i in np.argsort(times, kind="stable"):
+            role, names, data, thr = sides[which[i]]
+            add_side_row(sink, role, names, tuple(data[at[i]]), thr)
         sink.close()
-        n = sink.messages
-    return n
+        return sink.messages

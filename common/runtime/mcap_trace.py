@@ -7,7 +7,8 @@ effort N*m: the torque applied), and ``teleop_msgs/msg/SideStatus`` on ``/master
 or ``/slave/status`` (the errors, thresholds, safety state, link, faults, contact).  The
 run's configuration (and, where the writer knows it, its summary) is MCAP metadata.  Log
 time is the sender's clock in nanoseconds (the daemons: CLOCK_MONOTONIC; virtual runs:
-the run's time).
+the run's time); the static topics (robot_description, /tf_static, /scene) are logged at
+the first data message's time, so every message lies within the data's time span.
 
 ``McapSink`` is used by the trace writer process (a daemon's ``--record x.mcap``: the loop
 only packs rows, as for CSV) and by ``teleop-experiment --record x.mcap``.  It writes
@@ -42,20 +43,32 @@ class McapSink:
         self.tf = self.w.register_channel("/tf", "cdr", tf)
         tf_static = self.w.register_channel("/tf_static", "cdr", tf)
         self.channels = {}
+        # the static topics wait for the first data message and are logged at its time: the
+        # file's time line is the data's (a daemon's CLOCK_MONOTONIC starts days from 0)
+        self._static: list[tuple] = []
         for role in roles:
             self.channels[role] = (self.w.register_channel(f"/{role}/joint_states", "cdr", js),
                                    self.w.register_channel(f"/{role}/status", "cdr", ss))
             desc = self.w.register_channel(f"/{role}/robot_description", "cdr", st)
-            self.w.add_message(desc, 0, ros2.string_message(robot_description(role)), 0)
-            self.w.add_message(tf_static, 0, ros2.tf_message(0.0, static_transforms(role)), 0)
+            self._static.append((desc, ros2.string_message(robot_description(role))))
+            self._static.append((tf_static, None, role))  # stamped with the first data time
         if scene:  # the obstacles, once, as ROS 2 markers: every channel decodes with mcap_ros2
             ma = self.w.register_schema("visualization_msgs/msg/MarkerArray", "ros2msg", ros2.MARKER_ARRAY_DEF.encode())
-            self.w.add_message(self.w.register_channel(SCENE_TOPIC, "cdr", ma), 0, ros2.marker_array(scene), 0)
+            self._static.append((self.w.register_channel(SCENE_TOPIC, "cdr", ma), ros2.marker_array(scene)))
         for name, value in (metadata or {}).items():
             self.metadata(name, value)
         self.messages = 0
         self._ticks = {role: 0 for role in roles}
         self.closed = False
+
+    def _log_static(self, t: float) -> None:
+        ns = int(t * 1e9) if t >= 0 else 0
+        for item in self._static:
+            channel, data = item[0], item[1]
+            if data is None:  # /tf_static, its stamp the first data time too
+                data = ros2.tf_message(t if t >= 0 else 0.0, static_transforms(item[2]))
+            self.w.add_message(channel, ns, data, ns)
+        self._static = []
 
     def metadata(self, name: str, value: dict) -> None:
         # MCAP metadata maps strings to strings: nested values as JSON
@@ -64,6 +77,8 @@ class McapSink:
     def add(self, role: str, t: float, q, qd, effort, error, threshold, mode: int, link_ok: bool,
             faults: int, contact_mask: int) -> None:
         js, st = self.channels[role]
+        if self._static:
+            self._log_static(t)
         ns = int(t * 1e9) if t >= 0 else 0
         self.w.add_message(js, ns, ros2.joint_state(t, q, qd, effort), ns)
         self.w.add_message(st, ns, ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), ns)
@@ -77,6 +92,8 @@ class McapSink:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
+            if self._static:  # no data came: the static topics at 0, so that the file still has them
+                self._log_static(0.0)
             self.w.finish()
             self.stream.flush()
 
@@ -101,18 +118,31 @@ def add_side_row(sink: McapSink, role: str, columns: tuple, row: tuple, threshol
              int(row[im]), row[il] > 0.5, int(row[ifa]), int(row[imask]) if imask is not None else 0)
 
 
-def read_trace(path) -> dict:
+def read_trace(path, progress=None) -> dict:
     """An MCAP of this project back as arrays per topic field (teleop-plot): for each role,
-    t, q (n x 3), effort, error, mode, link_ok, contact_mask."""
+    t, q (n x 3), effort, error, mode, link_ok, contact_mask.  ``progress(total)``: a bar's
+    maker, given how many messages will be read (from the file's summary); its ``update(n)``
+    is called as they are, its ``close()`` at the end."""
     import numpy as np
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     out: dict = {}
+    topics = [f"/{r}/{k}" for r in ("master", "slave") for k in ("joint_states", "status")]
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=[f"/{r}/{k}" for r in ("master", "slave") for k in ("joint_states", "status")]):
+        bar = None
+        if progress is not None:
+            summary = reader.get_summary()
+            total = None
+            if summary is not None and summary.statistics is not None:
+                ids = {cid for cid, ch in summary.channels.items() if ch.topic in topics}
+                total = sum(n for cid, n in summary.statistics.channel_message_counts.items() if cid in ids)
+            bar = progress(total)
+        k = 0
+        for k, (schema, channel, message, decoded) in enumerate(reader.iter_decoded_messages(topics=topics), 1):
+            if bar is not None and k % 4096 == 0:
+                bar.update(4096)
             role = channel.topic.split("/")[1]
             d = out.setdefault(role, {"js_t": [], "q": [], "qd": [], "effort": [], "st_t": [], "error": [],
                                       "mode": [], "link_ok": [], "contact_mask": []})
@@ -129,6 +159,9 @@ def read_trace(path) -> dict:
                 d["mode"].append(decoded.mode)
                 d["link_ok"].append(decoded.link_ok)
                 d["contact_mask"].append(decoded.contact_mask)
+        if bar is not None:
+            bar.update(k % 4096)
+            bar.close()
     return {role: {k: np.asarray(v, float) for k, v in d.items()} for role, d in out.items()}
 
 
