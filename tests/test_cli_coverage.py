@@ -286,6 +286,11 @@ def test_the_sweep_with_every_flag(tmp_path):
         assert r.returncode == 0, r.stderr + (tmp_path / "cluster.log").read_text()[-2000:]
         rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
         assert len(rows) == 3 and rows[0].startswith("delay_ms,jitter_ms,loss,seed,control.kp,slave.control.kd,")
+        # --resume of a whole sweep: nothing left to run, the same rows written again (tests/test_interrupts.py
+        # has a sweep cut short and resumed)
+        r = run("teleop-sweep", ["--resume", str(tmp_path / "out"), "--quiet", "--no-figures"], timeout=120)
+        assert r.returncode == 0 and "2 of 2 points done, 0 to run" in r.stderr, r.stderr
+        assert (tmp_path / "out" / "results.csv").read_text().splitlines() == rows
     finally:
         for p in procs:
             p.terminate()
