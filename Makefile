@@ -16,16 +16,23 @@ STAMP := $(VENV)/.installed
 COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
 
 $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
+	@echo "make: installing into $(VENV): pip, the project with its test and sweep extras, its C kernels and"
+	@echo "      the control loop's modules compiled with mypyc. The first time takes some 5 minutes on a"
+	@echo "      2-core machine (mypyc compiles for most of it, quietly); later makes skip it until a source changes."
 	$(PYTHON) -m venv $(VENV)
+	@echo "make: [1/4] upgrading pip (some 10 s)"
 	$(PY) -m pip install --quiet --upgrade pip
 	@# the optional C extensions built in place before: gone first, so that one that no longer
 	@# builds cannot hide behind its old library (the check below then names it)
 	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/model/_tracefmt.*.so common/hal/_hdservo.*.so
+	@echo "make: [2/4] the dependencies and the project, its C kernels and mypyc modules compiled (some 4 minutes)"
 	$(PY) -m pip install --quiet -e '.[test,sweep]'
+	@echo "make: [3/4] writing the bytecode"
 	@# the project's bytecode written once: where PYTHONDONTWRITEBYTECODE is set (as on this
 	@# project's machines) every command would compile its modules again, some 20 ms a start
 	@# (Python still checks each file's time stamp: an edited module is compiled afresh)
 	$(PY) -m compileall -q common master slave
+	@echo "make: [4/4] checking that the compiled parts load"
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
 	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
@@ -33,6 +40,7 @@ $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c 
 	  $(PY) -c "from common.model import compiled, kernels; import sys; print('modules of the loop:', compiled.status()); sys.exit(0 if compiled.STATE['mode'] == 'compiled' or kernels.PURE_PYTHON else 'a C compiler is here but mypyc did not compile the loop modules')" || exit 1; \
 	fi
 	touch $(STAMP)
+	@echo "make: installed in $(VENV)"
 
 test: $(STAMP)
 	$(PY) -m pytest -q
