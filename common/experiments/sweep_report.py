@@ -109,9 +109,25 @@ def read_done(out: Path, keys: list[str], pts: list[dict]) -> dict[int, dict]:
     return done
 
 
+# the units of grid keys (by their last dotted part) and of the mapped metrics, for the labels
+KEY_UNITS = {"delay_ms": "ms", "jitter_ms": "ms", "loss": "fraction lost", "duration_s": "s", "stiffness": "N/m",
+             "damping": "N·s/m", "position": "rad", "startup_s": "s", "rate_hz": "Hz"}
+MAPPED = {"energy_generated_j": "energy generated (most negative port observer) [J]",
+          "peak_env_torque_nm": "peak environment torque on the slave [N·m]",
+          "gap_after_contact_deg": "master-slave gap at rest after the last contact [deg]",
+          "transparency_misfit": "transparency misfit in contact [1]"}
+
+
+def key_label(key: str) -> str:
+    unit = KEY_UNITS.get(key.split(".")[-1])
+    return f"{key} [{unit}]" if unit else key
+
+
 def heatmaps(out: Path, keys: list[str], pts: list[dict], rows: list[dict]) -> list[str]:
     """Per metric, a map over the first two numeric grid keys, one panel per combination of
-    the others (for example delay x wall stiffness, per scheme)."""
+    the others (for example delay x wall stiffness, per scheme), on one colour scale for all
+    the metric's panels (so that schemes compare by colour), axes with units, and a cell the
+    metric has no value for (a run that does not end at rest has no gap) marked n/a."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -124,28 +140,43 @@ def heatmaps(out: Path, keys: list[str], pts: list[dict], rows: list[dict]) -> l
     others = [k for k in keys if k not in (x, y)]
     groups = sorted({tuple(_cell(p[k]) for k in others) for p in pts})
     files = []
-    for metric in ("energy_generated_j", "peak_env_torque_nm", "gap_after_contact_deg", "transparency_misfit"):
-        fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.8), squeeze=False)
-        xs = sorted({p[x] for p in pts})
-        ys = sorted({p[y] for p in pts}) if y else [None]
-        for ax, g in zip(axes[0], groups):
+    xs = sorted({p[x] for p in pts})
+    ys = sorted({p[y] for p in pts}) if y else [None]
+    for metric, title in MAPPED.items():
+        grids = []
+        for g in groups:
             grid = np.full((len(ys), len(xs)), np.nan)
             for p, r in zip(pts, rows):
                 if tuple(_cell(p[k]) for k in others) == g and r.get(metric) is not None:
                     grid[ys.index(p[y]) if y else 0, xs.index(p[x])] = r[metric]
-            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+            grids.append(grid)
+        finite = np.concatenate([gr[np.isfinite(gr)] for gr in grids])
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        if hi == lo:  # one value everywhere: a scale around it
+            lo, hi = lo - 0.5 * (abs(lo) or 1.0), hi + 0.5 * (abs(hi) or 1.0)
+        norm = matplotlib.colors.Normalize(lo, hi)
+        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.88")
+        fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups) + 1.2, 3.9), squeeze=False,
+                                 layout="constrained")
+        im = None
+        for ax, g, grid in zip(axes[0], groups, grids):
+            im = ax.imshow(np.ma.masked_invalid(grid), origin="lower", aspect="auto", cmap=cmap, norm=norm)
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys] if y else [""])
-            ax.set_xlabel(x)
+            ax.set_xlabel(key_label(x))
             if y:
-                ax.set_ylabel(y)
-            ax.set_title(", ".join(f"{k}={v}" for k, v in zip(others, g)) or metric, fontsize=9)
+                ax.set_ylabel(key_label(y))
+            ax.set_title(", ".join(f"{k}={v}" for k, v in zip(others, g)) or title, fontsize=9)
             for (iy, ix), v in np.ndenumerate(grid):
-                if not np.isnan(v):
-                    ax.text(ix, iy, f"{v:.3g}", ha="center", va="center", color="w", fontsize=7)
-            fig.colorbar(im, ax=ax)
-        fig.suptitle(metric)
-        fig.tight_layout()
+                if np.isnan(v):
+                    ax.text(ix, iy, "n/a", ha="center", va="center", color="0.35", fontsize=7)
+                else:  # dark text on the light end of the map, light on the dark end
+                    r_, g_, b_, _ = cmap(norm(v))
+                    dark = 0.299 * r_ + 0.587 * g_ + 0.114 * b_ > 0.5
+                    ax.text(ix, iy, f"{v:.3g}", ha="center", va="center", color="black" if dark else "white",
+                            fontsize=7)
+        fig.colorbar(im, ax=list(axes[0]), label=title.rsplit(" [", 1)[-1].rstrip("]"))
+        fig.suptitle(title + ("" if finite.size else ": no point has a value (n/a)"))
         name = f"heatmap_{metric}.png"
         fig.savefig(out / name, dpi=100)
         plt.close(fig)
