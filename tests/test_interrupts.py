@@ -154,3 +154,28 @@ def test_ctrl_c_mid_realtime_run_says_interrupted_with_the_duration_reached(tmp_
     assert time.monotonic() - t_signal < 60
     for role in ("master", "slave"):
         assert "Traceback" not in (out / f"{role}.log").read_text()
+
+
+def test_sigkill_of_a_recording_daemon_leaves_its_writer_without_a_traceback(tmp_path):
+    """The writer, orphaned, writes what it was given and leaves; it has nobody to report to,
+    and says nothing (it printed a BrokenPipeError traceback)."""
+    log = open(tmp_path / "master.log", "w")
+    rec = tmp_path / "master.csv"
+    p = subprocess.Popen([sys.executable, "-m", "master", "--record", str(rec), "--duration", "600",
+                          "--listen", f"127.0.0.1:{free_udp_port()}", "--peer", f"127.0.0.1:{free_udp_port()}"],
+                         cwd=ROOT, env=ENV, stdout=log, stderr=subprocess.STDOUT)
+    wait_until(lambda: rec.exists() and rec.stat().st_size > 50_000, p)  # rows recorded: the writer runs
+    children = [int(c) for t in os.listdir(f"/proc/{p.pid}/task")
+                for c in open(f"/proc/{p.pid}/task/{t}/children").read().split()]
+    writers = [c for c in children if b"common.runtime.recorder" in open(f"/proc/{c}/cmdline", "rb").read()]
+    assert len(writers) == 1
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=10)
+    deadline = time.monotonic() + 30
+    while os.path.exists(f"/proc/{writers[0]}") and open(f"/proc/{writers[0]}/stat").read().split()[2] != "Z":
+        assert time.monotonic() < deadline, "the writer did not finish"
+        time.sleep(0.05)
+    log.close()
+    text = (tmp_path / "master.log").read_text()
+    assert "Traceback" not in text and "BrokenPipe" not in text, text
+    assert rec.read_text().endswith("\n")  # whole rows

@@ -52,7 +52,7 @@ class Report:
 
     def fail(self, what: str, fix: str) -> None:
         print(f"FAIL  {what}\n      fix: {fix}", file=self.out, flush=True)
-        self.problems.append(f"{what} -> {fix}")
+        self.problems.append(what)  # the recap names each problem; its fix is printed once, above
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,11 +81,25 @@ def check_library(rep: Report, path: str | None) -> hdapi.HDLibrary | None:
     try:
         lib = hdapi.HDLibrary(path)
     except DeviceError as exc:
-        rep.fail(f"HD library: {exc}", f"install OpenHaptics, or give its libHD.so with --library, the config key "
+        cause = str(exc).split("; install", 1)[0]  # the library's own advice is the fix line's, said once
+        rep.fail(f"HD library: {cause}", f"install OpenHaptics, or give its libHD.so with --library, the config key "
                  f"{hdapi.CONFIG_KEY} or {hdapi.ENV_LIBRARY} (looked for: {', '.join(tried)})")
         return None
     rep.ok(f"HD library {lib.path} (looked for: {', '.join(tried)})")
     return lib
+
+
+def check_servo_callback(rep: Report) -> bool:
+    """The compiled servo callback (common/hal/_hdservo.c), which the openhaptics backend needs."""
+    import importlib
+    try:
+        mod = importlib.import_module("common.hal._hdservo")
+    except ImportError as exc:
+        rep.fail(f"servo callback common.hal._hdservo not built ({exc})",
+                 "install the project where a C compiler is (make, or pip install -e .)")
+        return False
+    rep.ok(f"servo callback compiled ({getattr(mod, '__file__', 'common.hal._hdservo')})")
+    return True
 
 
 def check_nodes(rep: Report) -> None:
@@ -194,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     rep = Report()
     log = logging.getLogger("teleop.doctor")
     lib = check_library(rep, args.library or settings.library)
+    check_servo_callback(rep)
     check_nodes(rep)
     dev = open_device(rep, settings, args, log) if lib is not None else None
     if dev is not None:
