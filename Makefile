@@ -48,8 +48,10 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m unit
 
+# make demo FOXGLOVE_PORT=8765: both sides live in Foxglove on ws://127.0.0.1:8765 (docs/recording.md)
+FOXGLOVE_PORT ?=
 demo: $(STAMP)
-	$(VENV)/bin/teleop-experiment --scenario config/scenarios/paper.yaml --mode realtime --out out/demo
+	$(VENV)/bin/teleop-experiment --scenario config/scenarios/paper.yaml --mode realtime --out out/demo $(if $(FOXGLOVE_PORT),--foxglove-port $(FOXGLOVE_PORT))
 
 study: $(STAMP)
 	$(VENV)/bin/teleop-study --scenario config/scenarios/paper.yaml --mode virtual --out out/study

@@ -201,7 +201,8 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
     r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
-                                  "--out", str(tmp_path / "rt"), "--record", str(tmp_path / "rt.mcap"), *cfgs],
+                                  "--out", str(tmp_path / "rt"), "--record", str(tmp_path / "rt.mcap"),
+                                  "--foxglove-port", str(free_tcp_port()), *cfgs],
             timeout=90)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "rt.mcap").stat().st_size > 10000  # both daemons' traces, merged into one MCAP

@@ -161,7 +161,8 @@ def test_a_websocket_client_on_the_foxglove_port_gets_the_server_the_channels_an
     assert {t: (c["encoding"], c["schemaName"]) for t, c in chans.items()} == {
         "/slave/joint_states": ("cdr", "sensor_msgs/msg/JointState"),
         "/slave/status": ("cdr", "teleop_msgs/msg/SideStatus"), "/tf": ("cdr", "tf2_msgs/msg/TFMessage"),
-        "/scene": ("cdr", "visualization_msgs/msg/MarkerArray")}
+        "/scene": ("cdr", "visualization_msgs/msg/MarkerArray"),
+        "/slave/robot_description": ("cdr", "std_msgs/msg/String")}
     assert wait(d, 30) == 0
 
 

@@ -38,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
     p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "
                                     "(ROS 2 messages, docs/recording.md)")
+    p.add_argument("--foxglove-port", type=int, metavar="P",
+                   help="realtime mode: both sides live to Foxglove on ws://127.0.0.1:P, one connection "
+                        "(docs/recording.md)")
     return p
 
 
@@ -90,6 +93,11 @@ def _run(args, writer: TraceWriter | None, request: StopRequest) -> int:
                               f"({mcfg.path}) is {mcfg.scheme.name!r}: both sides must run one scheme")
         for cfg in (mcfg, scfg):
             read_net(cfg.extra.get("network"), cfg.role, cfg.path)
+        if args.foxglove_port is not None and not 0 < args.foxglove_port < 65536:
+            raise ConfigError("command line", "--foxglove-port", f"must be 1..65535, got {args.foxglove_port}")
+        if args.foxglove_port is not None and args.mode != "realtime":
+            raise ConfigError("command line", "--foxglove-port", "needs --mode realtime (a virtual run is faster "
+                              "than real time: record it with --record PATH.mcap and open the file)")
         if args.mode == "realtime":
             from .realtime import run_realtime
             return run_realtime(args, scenario, mcfg, scfg, request)

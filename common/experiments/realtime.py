@@ -61,6 +61,21 @@ def run_realtime(args, scenario, mcfg, scfg, request) -> int:
         if cause := udp_port_taken(port):
             print(f"teleop-experiment: --ports: cannot bind UDP 127.0.0.1:{port}: {cause}", file=sys.stderr)
             return EXIT_CONFIG
+    live = None
+    fox = getattr(args, "foxglove_port", None)
+    if fox is not None:  # the pair's one live view, served from here (common.experiments.live)
+        from ..runtime.daemon import FOXGLOVE_HOST, claim_tcp_port
+        from ..settings.cli import StartError
+        from .live import PairLiveView
+        from .trace import _scene
+        try:
+            claim_tcp_port(FOXGLOVE_HOST, fox, "--foxglove-port")
+            live = PairLiveView(fox, out, mcfg.thresholds.eps, _scene(scenario.obstacles))
+        except (StartError, RuntimeError) as exc:
+            print(f"teleop-experiment: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
+        print(f"teleop-experiment: live view of both sides on ws://{FOXGLOVE_HOST}:{fox} (Foxglove: Open "
+              "connection, Foxglove WebSocket)", file=sys.stderr, flush=True)
     duration = scenario.duration_s + STARTUP_MARGIN_S
     common = ["--scenario", args.scenario, "--delay-ms", str(delay), "--duration", str(duration)]
     if getattr(args, "scheme", None):
@@ -92,6 +107,8 @@ def run_realtime(args, scenario, mcfg, scfg, request) -> int:
                 print(f"teleop-experiment: realtime run {el:.0f}/{duration:.0f} s", file=sys.stderr, flush=True)
                 next_line += 10.0
             failed = failed or next((r for r, p in procs.items() if p.returncode), None)
+            if live is not None:
+                live.poll()
             if failed or request() or el > duration + 30:  # one daemon failed (a busy port): the other
                 for p in procs.values():                  # waits for nothing; stop it now
                     if p.poll() is None:
@@ -107,6 +124,9 @@ def run_realtime(args, scenario, mcfg, scfg, request) -> int:
     finally:
         for f in logs.values():
             f.close()
+        if live is not None:
+            live.poll()  # the last rows
+            live.close()
     if bar is not None:
         bar.close()
     wall = time.monotonic() - t0

@@ -169,22 +169,30 @@ class FoxgloveSink:
     """The same topics served live over Foxglove's WebSocket protocol (``--foxglove-port N``),
     from the trace writer process: the control loop only packs rows, as for a file.  One row
     in ``every`` is published (at 1600 Hz and every=10: 160 messages a second a topic, what a
-    plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s)."""
+    plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s).
+    ``role``: one side's name (a daemon), or a tuple of both (``teleop-experiment --mode
+    realtime --foxglove-port``: the pair on one port, ``common.experiments.live``).  The
+    topics sent once in a file (robot_description, /scene) are re-sent about once a second:
+    the WebSocket protocol has no latched topics, and a viewer that connects late needs them."""
 
-    def __init__(self, port: int, role: str, columns: list[str], thresholds, every: int = 10,
+    def __init__(self, port: int, role, columns: list[str], thresholds, every: int = 10,
                  host: str = "127.0.0.1", scene: list[dict] | None = None) -> None:
         import foxglove
-        self.server = foxglove.start_server(name=f"omni-teleop {role}", host=host, port=port)
+        roles = (role,) if isinstance(role, str) else tuple(role)
+        self.server = foxglove.start_server(name=f"omni-teleop {' + '.join(roles)}", host=host, port=port)
         js = foxglove.Schema(name="sensor_msgs/msg/JointState", encoding="ros2msg", data=ros2.JOINT_STATE_DEF.encode())
         ss = foxglove.Schema(name="teleop_msgs/msg/SideStatus", encoding="ros2msg", data=ros2.SIDE_STATUS_DEF.encode())
-        self.js = foxglove.Channel(f"/{role}/joint_states", schema=js, message_encoding="cdr")
-        self.st = foxglove.Channel(f"/{role}/status", schema=ss, message_encoding="cdr")
+        st = foxglove.Schema(name="std_msgs/msg/String", encoding="ros2msg", data=ros2.STRING_DEF.encode())
+        self.js = {r: foxglove.Channel(f"/{r}/joint_states", schema=js, message_encoding="cdr") for r in roles}
+        self.st = {r: foxglove.Channel(f"/{r}/status", schema=ss, message_encoding="cdr") for r in roles}
+        self.desc = {r: foxglove.Channel(f"/{r}/robot_description", schema=st, message_encoding="cdr") for r in roles}
+        self._desc = {r: ros2.string_message(robot_description(r)) for r in roles}
         tf = foxglove.Schema(name="tf2_msgs/msg/TFMessage", encoding="ros2msg", data=ros2.TF_MESSAGE_DEF.encode())
         self.tf = foxglove.Channel("/tf", schema=tf, message_encoding="cdr")
-        self.role, self.columns, self.thresholds, self.every = role, columns, thresholds, every
-        self._n = 0
+        self.columns, self.thresholds, self.every = columns, thresholds, every
+        self._n = {r: 0 for r in roles}
         self.scene = None
-        if scene:  # re-sent about once a second: the WebSocket protocol has no latched topics
+        if scene:
             self._scene = ros2.marker_array(scene)
             ma = foxglove.Schema(name="visualization_msgs/msg/MarkerArray", encoding="ros2msg",
                                  data=ros2.MARKER_ARRAY_DEF.encode())
@@ -192,15 +200,17 @@ class FoxgloveSink:
 
     # the McapSink interface that add_side_row uses
     def add(self, role, t, q, qd, effort, error, threshold, mode, link_ok, faults, contact_mask) -> None:
-        self._n += 1
-        if self._n % self.every:
+        n = self._n[role] = self._n[role] + 1
+        if n % self.every:
             return
         ns = int(t * 1e9) if t >= 0 else 0
-        self.js.log(ros2.joint_state(t, q, qd, effort), log_time=ns)
-        self.st.log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
-        if self.scene is not None and self._n % (160 * self.every) == self.every:
-            self.scene.log(self._scene, log_time=ns)
-        if self._n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
+        self.js[role].log(ros2.joint_state(t, q, qd, effort), log_time=ns)
+        self.st[role].log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
+        if n % (160 * self.every) == self.every:  # about once a second, from the first published row
+            self.desc[role].log(self._desc[role], log_time=ns)
+            if self.scene is not None and role == "slave":
+                self.scene.log(self._scene, log_time=ns)
+        if n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
             self.tf.log(ros2.tf_message(t, static_transforms(role)[:1] + joint_transforms(role, q)
                                         + static_transforms(role)[1:]), log_time=ns)
 
