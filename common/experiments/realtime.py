@@ -64,7 +64,7 @@ def run_realtime(args, scenario, mcfg, scfg, request) -> int:
     live = None
     fox = getattr(args, "foxglove_port", None)
     if fox is not None:  # the pair's one live view, served from here (common.experiments.live)
-        from ..runtime.daemon import FOXGLOVE_HOST, claim_tcp_port
+        from ..runtime.ports import FOXGLOVE_HOST, claim_tcp_port
         from ..settings.cli import StartError
         from .live import PairLiveView
         from .trace import _scene

@@ -24,31 +24,14 @@ from ..settings.cli import RunOptions, StartError
 from ..settings.network import NetSettings
 from ..settings.side import SideConfig
 from . import ostune
+from .ports import FOXGLOVE_HOST, claim_tcp_port
+from .record_spec import daemon_spec
 from .recorder import TraceRecorder
 from .telemetry import Telemetry, daemon_summary, status_record, write_json_atomic
 
 
 # datagrams read per wake-up at most: a flood cannot hold the loop, the rest waits in the queue
 READ_BATCH = 256
-FOXGLOVE_HOST = "127.0.0.1"  # where the live view is served (mcap_trace.FoxgloveSink)
-
-
-def claim_tcp_port(host: str, port: int, flag: str) -> None:
-    """StartError naming the port when a server cannot listen on it (another process does).
-    The port is bound and let go here, at the start, so that the writer process that serves
-    it later finds it free but for a race with a new-comer (which the writer's own failure,
-    ending the daemon non-zero, then reports)."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: TIME_WAIT is no owner
-        s.bind((host, port))
-        s.listen(1)
-    except OSError as exc:
-        hint = " (the port is in use: is another daemon or viewer serving it?)" if exc.errno == errno.EADDRINUSE else ""
-        raise StartError(f"cannot serve {flag} {port} on {host}: {exc.strerror or exc}{hint}") from None
-    finally:
-        s.close()
-
 
 class Daemon:
     def __init__(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
@@ -96,20 +79,7 @@ class Daemon:
 
     def _start_recorder(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
         if run.record or run.foxglove_port:
-            spec = {"kind": "mcap" if (run.record or "").endswith(".mcap") else "csv", "role": self.name,
-                    "columns": list(side.COLUMNS),
-                    "thresholds": list(cfg.thresholds.eps) if self.name == "master" else [0.0, 0.0, 0.0],
-                    "metadata": {"run": {"role": self.name, "config": cfg.path, "rate_hz": cfg.rate_hz,
-                                         "listen": f"{net.listen[0]}:{net.listen[1]}",
-                                         "peer": f"{net.peer[0]}:{net.peer[1]}",
-                                         "injected": net.faults.as_dict(), "clock": "CLOCK_MONOTONIC"}}}
-            scene = side.device.scene()
-            if scene:  # the obstacles in 3D (the simulated slave knows them)
-                from .mcap_trace import scene_entities
-                spec["scene"] = scene_entities(scene, self.name)
-            if run.foxglove_port:  # the live view, served by the writer process, off the loop
-                spec["foxglove_port"] = run.foxglove_port
-                spec["no_file"] = run.record is None
+            spec = daemon_spec(side, cfg, net, run)
             try:
                 self.recorder = TraceRecorder(run.record, ("t",) + side.COLUMNS + ("link_ok",),
                                               ("%.6f",) + side.FORMATS + ("%d",), spec=spec)
