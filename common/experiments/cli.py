@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
-from .interrupts import Interrupted, StopRequest
+from ..runtime.interrupts import Interrupted, StopRequest
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")

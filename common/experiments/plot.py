@@ -18,6 +18,7 @@ import numpy as np
 
 from .metrics import intervals
 from .trace import read_csv
+from ..runtime.interrupts import quits_cleanly
 
 
 load_trace = read_csv  # one reader of trace files (a last line cut short is left out, with a warning)
@@ -282,6 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@quits_cleanly("teleop-plot")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     src = Path(args.dir)

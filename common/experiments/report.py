@@ -18,6 +18,7 @@ from ..settings.reader import EXIT_CONFIG, ConfigError
 from ..settings.scenario import load_scenario
 from ..settings.side import load_side_config
 from .realtime import report
+from ..runtime.interrupts import quits_cleanly
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@quits_cleanly("teleop-report")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     out = Path(args.dir)

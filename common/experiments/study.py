@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..core.schemes import SCHEMES
 from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
+from ..runtime.interrupts import quits_cleanly
 
 
 def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) -> int:
@@ -178,6 +179,7 @@ def feedback_direction(trace_csv: Path, eps_deg=(3.0, 7.0, 7.0), always: bool = 
     return out
 
 
+@quits_cleanly("teleop-study")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.schemes:

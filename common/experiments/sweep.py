@@ -43,7 +43,7 @@ from pathlib import Path
 import yaml
 
 from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
-from .interrupts import Interrupted, catch_signals, ignore_signals
+from ..runtime.interrupts import Interrupted, catch_signals, ignore_signals
 from .sweep_backends import GridError, run_dask, run_local
 from .sweep_report import METRICS, ResultsLog, heatmaps, read_done, write_report, write_results
 

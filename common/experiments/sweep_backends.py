@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import sys
 
-from .interrupts import children_ignore_interrupts, ignore_signals, worker_init
+from ..runtime.interrupts import children_ignore_interrupts, ignore_signals, worker_init
 
 
 class GridError(Exception):

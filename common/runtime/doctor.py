@@ -33,6 +33,7 @@ import time
 from ..hal import hdapi
 from ..hal.device import DeviceError
 from ..settings.reader import ConfigError
+from .interrupts import quits_cleanly
 
 EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE = 0, 1, 2
 NODE_GLOBS = ("/dev/ttyACM*", "/dev/fw*")
@@ -192,6 +193,7 @@ def measure(rep: Report, dev, rate_s: float, live_s: float) -> None:
         rep.ok("no HD error")
 
 
+@quits_cleanly("teleop-doctor")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level), format="%(levelname)s %(message)s")

@@ -127,3 +127,25 @@ class StopRequest:
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
+
+
+def quits_cleanly(prog: str):
+    """A command's ``main`` that a Ctrl-C or SIGTERM ends with one line and the shell's exit
+    code (130, 143), not a traceback: for the short commands (teleop-plot, teleop-report,
+    teleop-doctor, teleop-study), which have no partial result worth a summary; the ones
+    that do (a run, a sweep) handle ``Interrupted`` themselves."""
+    import functools
+    import sys
+
+    def wrap(main):
+        @functools.wraps(main)
+        def run(*args, **kwargs):
+            try:
+                with catch_signals():
+                    return main(*args, **kwargs)
+            except (Interrupted, KeyboardInterrupt) as exc:
+                signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+                print(f"{prog}: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+                return 128 + signum
+        return run
+    return wrap
