@@ -197,7 +197,8 @@ def test_a_disk_that_fills_during_the_run_shows_as_lost_rows(tmp_path):
         r = subprocess.run([sys.executable, "-m", "slave", "--duration", "4", "--record", str(mnt / "slave.csv"),
                             "--summary-json", str(tmp_path / "slave.json")], cwd=ROOT, capture_output=True,
                            text=True, timeout=60)
-        assert r.returncode == 0, r.stderr
+        assert r.returncode == 1, r.stderr  # a recording not made whole ends the daemon non-zero, said
+        assert "the recording is incomplete" in r.stderr
         s = summary(tmp_path, "slave")
         tr = s["trace"]
         # whole rows only: the write that hit the full disk was cut back to the last whole row
