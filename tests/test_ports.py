@@ -1,4 +1,4 @@
-"""Busy ports, as a user meets them: a port really taken by a socket this test holds.  A
+"""Busy ports and output paths, as a user meets them: a port really taken by a socket this test holds.  A
 daemon refuses to start with one line naming the port, exit 2, before any work (no trace
 file made); a realtime teleop-experiment says which port, at once."""
 
@@ -63,3 +63,13 @@ def test_realtime_experiment_with_a_udp_port_in_use_fails_at_once_naming_it(tmp_
     last = r.stderr.strip().splitlines()[-1]
     assert str(ports[which]) in last and "in use" in last, r.stderr
     assert took < 10
+
+
+@pytest.mark.parametrize("mode", ["virtual", "realtime"])
+def test_an_experiment_whose_record_path_cannot_be_written_fails_before_running(tmp_path, mode):
+    rec = tmp_path / "no" / "such" / "dir" / "run.mcap"
+    r, _ = run("common.experiments.cli", "--mode", mode, "--scenario", "config/scenarios/paper.yaml",
+               "--out", str(tmp_path / "run"), "--record", str(rec), "--ports", f"{free_udp_port()},{free_udp_port()}")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "--record" in r.stderr and "does not exist" in r.stderr
+    assert not (tmp_path / "run" / "summary.json").exists() and not (tmp_path / "run" / "master.csv").exists()

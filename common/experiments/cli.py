@@ -98,6 +98,9 @@ def _run(args, writer: TraceWriter | None, request: StopRequest) -> int:
         if args.foxglove_port is not None and args.mode != "realtime":
             raise ConfigError("command line", "--foxglove-port", "needs --mode realtime (a virtual run is faster "
                               "than real time: record it with --record PATH.mcap and open the file)")
+        if args.record is not None:  # claimed at the start: a run never ends in an error it could have had first
+            from ..settings.cli import check_output_path
+            check_output_path(args.record, "--record")
         if args.mode == "realtime":
             from .realtime import run_realtime
             return run_realtime(args, scenario, mcfg, scfg, request)
