@@ -23,7 +23,15 @@ from ..runtime.interrupts import quits_cleanly
 def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) -> int:
     cmd = [sys.executable, "-m", "common.experiments.cli", "--scenario", scenario, "--mode", mode,
            "--delay-ms", str(delay), "--out", str(out)] + extra
-    return subprocess.call(cmd)
+    child = subprocess.Popen(cmd)
+    try:
+        return child.wait()
+    except KeyboardInterrupt:  # a terminal's Ctrl-C reached the run too: it ends itself, files whole
+        try:
+            child.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            child.kill()
+        raise
 
 
 def _fmt(v, digits=2) -> str:

@@ -140,12 +140,18 @@ def quits_cleanly(prog: str):
     def wrap(main):
         @functools.wraps(main)
         def run(*args, **kwargs):
+            # SIGINT keeps Python's own handler (KeyboardInterrupt: subprocess's waits give a
+            # child, teleop-study's runs, a moment to end on the same Ctrl-C); SIGTERM raises
+            old = signal.signal(signal.SIGTERM, _raise) if threading.current_thread() is threading.main_thread() \
+                else None
             try:
-                with catch_signals():
-                    return main(*args, **kwargs)
+                return main(*args, **kwargs)
             except (Interrupted, KeyboardInterrupt) as exc:
                 signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
                 print(f"{prog}: interrupted ({signal.Signals(signum).name})", file=sys.stderr)
                 return 128 + signum
+            finally:
+                if old is not None:
+                    signal.signal(signal.SIGTERM, old)
         return run
     return wrap
