@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -28,9 +29,13 @@ def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) ->
         return child.wait()
     except KeyboardInterrupt:  # a terminal's Ctrl-C reached the run too: it ends itself, files whole
         try:
-            child.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            child.kill()
+            child.wait(timeout=2)
+        except subprocess.TimeoutExpired:  # the Ctrl-C was this process's alone: passed on
+            child.send_signal(signal.SIGINT)
+            try:
+                child.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                child.kill()
         raise
 
 
