@@ -179,3 +179,18 @@ def test_sigkill_of_a_recording_daemon_leaves_its_writer_without_a_traceback(tmp
     text = (tmp_path / "master.log").read_text()
     assert "Traceback" not in text and "BrokenPipe" not in text, text
     assert rec.read_text().endswith("\n")  # whole rows
+
+
+def test_ctrl_c_mid_study_ends_its_run_whole_and_the_study_with_130(tmp_path):
+    out = tmp_path / "study"
+    p = start("common.experiments.study", "--scenario", str(long_scenario(tmp_path)), "--mode", "virtual",
+              "--out", str(out), "--delays", "0,500")
+    partial = out / "delay_0ms" / "trace.csv.partial"
+    wait_until(lambda: partial.exists() and partial.stat().st_size > 100_000, p)
+    os.killpg(p.pid, signal.SIGINT)  # the study and its run, as a terminal's Ctrl-C
+    _, err = p.communicate(timeout=90)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err, err
+    s = json.loads((out / "delay_0ms" / "summary.json").read_text())
+    assert s["interrupted"] is True
+    assert not (out / "delay_500ms").exists()  # the study stopped there
