@@ -203,7 +203,8 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
     r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
-                                  "--out", str(tmp_path / "rt"), "--record", str(tmp_path / "rt.mcap"), *cfgs],
+                                  "--out", str(tmp_path / "rt"), "--record", str(tmp_path / "rt.mcap"),
+                                  "--foxglove-port", str(free_tcp_port()), *cfgs],
             timeout=90)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "rt.mcap").stat().st_size > 10000  # both daemons' traces, merged into one MCAP
@@ -288,6 +289,11 @@ def test_the_sweep_with_every_flag(tmp_path):
         assert r.returncode == 0, r.stderr + (tmp_path / "cluster.log").read_text()[-2000:]
         rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
         assert len(rows) == 3 and rows[0].startswith("delay_ms,jitter_ms,loss,seed,control.kp,slave.control.kd,")
+        # --resume of a whole sweep: nothing left to run, the same rows written again (tests/test_interrupts.py
+        # has a sweep cut short and resumed)
+        r = run("teleop-sweep", ["--resume", str(tmp_path / "out"), "--quiet", "--no-figures"], timeout=120)
+        assert r.returncode == 0 and "2 of 2 points done, 0 to run" in r.stderr, r.stderr
+        assert (tmp_path / "out" / "results.csv").read_text().splitlines() == rows
     finally:
         for p in procs:
             p.terminate()

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
+from ..runtime.interrupts import Interrupted, StopRequest
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -37,6 +38,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
     p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "
                                     "(ROS 2 messages, docs/recording.md)")
+    p.add_argument("--foxglove-port", type=int, metavar="P",
+                   help="realtime mode: both sides live to Foxglove on ws://127.0.0.1:P, one connection "
+                        "(docs/recording.md)")
     return p
 
 
@@ -46,21 +50,28 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    # a virtual run's trace.csv and figures are made by a process of its own: started first,
-    # it imports numpy and matplotlib while this one imports its modules and reads the files
-    writer = TraceWriter(Path(args.out), figures=not args.no_figures) if args.mode == "virtual" else None
+    request = StopRequest()  # Ctrl-C, SIGTERM: an end, never a traceback (interrupts.py)
+    writer = None
     try:
-        code = _run(args, writer)
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
+        with request.installed():
+            # a virtual run's trace.csv and figures are made by a process of its own: started first,
+            # it imports numpy and matplotlib while this one imports its modules and reads the files
+            writer = TraceWriter(Path(args.out), figures=not args.no_figures) if args.mode == "virtual" else None
+            try:
+                code = _run(args, writer, request)
+            except BaseException:
+                if writer is not None:
+                    writer.abort()
+                raise
+    except Interrupted as exc:  # before the run began (or while a realtime run's daemons started)
+        print(f"teleop-experiment: interrupted ({exc.name}) before the run began; nothing written", file=sys.stderr)
+        return exc.exit_code
     if code != 0 and writer is not None and writer.proc.returncode is None:
         writer.abort()
     return code
 
 
-def _run(args, writer: TraceWriter | None) -> int:
+def _run(args, writer: TraceWriter | None, request: StopRequest) -> int:
     from ..model import compiled
     from ..settings.network import read_net
     from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir  # (numpy and the rest: after the writer starts)
@@ -82,9 +93,17 @@ def _run(args, writer: TraceWriter | None) -> int:
                               f"({mcfg.path}) is {mcfg.scheme.name!r}: both sides must run one scheme")
         for cfg in (mcfg, scfg):
             read_net(cfg.extra.get("network"), cfg.role, cfg.path)
+        if args.foxglove_port is not None and not 0 < args.foxglove_port < 65536:
+            raise ConfigError("command line", "--foxglove-port", f"must be 1..65535, got {args.foxglove_port}")
+        if args.foxglove_port is not None and args.mode != "realtime":
+            raise ConfigError("command line", "--foxglove-port", "needs --mode realtime (a virtual run is faster "
+                              "than real time: record it with --record PATH.mcap and open the file)")
+        if args.record is not None:  # claimed at the start: a run never ends in an error it could have had first
+            from ..settings.cli import check_output_path
+            check_output_path(args.record, "--record")
         if args.mode == "realtime":
             from .realtime import run_realtime
-            return run_realtime(args, scenario, mcfg, scfg)
+            return run_realtime(args, scenario, mcfg, scfg, request)
         assert writer is not None
         if mcfg.backend != "simulated" or scfg.backend != "simulated":
             raise ConfigError(mcfg.path if mcfg.backend != "simulated" else scfg.path, "device.backend",
@@ -98,10 +117,11 @@ def _run(args, writer: TraceWriter | None) -> int:
                  compiled.status())
         if stale := compiled.stale_warning():
             log.warning("%s", stale)
-        writer.begin(figure_header(scenario.name, delay_ms, mcfg.thresholds.eps))
+        writer.begin(figure_header(scenario.name, delay_ms, mcfg.thresholds.eps, scenario.duration_s))
+        request.defer()  # from here a signal ends the loop where it is, and the files are written whole
         res = run_virtual(scenario, mcfg, scfg, delay_ms, progress=not args.quiet and sys.stderr.isatty(),
                           extra=bool(args.record and args.record.endswith(".mcap")), on_rows=writer.rows,
-                          on_end=writer.end)
+                          on_end=writer.end, stop=request)
     except ConfigError as exc:
         print(f"teleop-experiment: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -119,6 +139,11 @@ def _run(args, writer: TraceWriter | None) -> int:
         record(Path(args.record), res, scenario, mcfg, out / "trace.csv")
     for f in res.summary["faults"]:
         log.error("%s", f)
+    if res.summary["interrupted"]:
+        print(f"teleop-experiment: interrupted ({request.name}) at {res.summary['simulated_s']:g} s of "
+              f"{scenario.duration_s:g} s simulated ({res.wall_s:.1f} s wall); wrote {out} (summary.json says "
+              "interrupted: true)", file=sys.stderr)
+        return request.exit_code
     log.info("%d ticks in %.2f s wall (%.1fx real time); wrote %s", res.summary["ticks"], res.wall_s,
              res.summary["speed_x_realtime"] or 0.0, out)
     return 0

@@ -1,5 +1,6 @@
-"""``teleop-plot DIR | RUN.mcap``: draw joint1.png .. joint3.png from DIR/trace.csv, or from an
-MCAP recording (next to it), in the layout of the paper's Figs 6-11.
+"""``teleop-plot DIR | RUN.mcap [--out DIR]``: draw joint1.png .. joint3.png in the layout of
+the paper's Figs 6-11, from DIR/trace.csv (into DIR) or from an MCAP recording (into the
+directory of the file, or --out DIR).
 
 Top: master and slave positions; middle: the master-side error e_m with the
 +-epsilon band; bottom: tau_s and tau_h.  Shaded: the slave touches an obstacle that pushes
@@ -18,17 +19,19 @@ import numpy as np
 
 from .metrics import intervals
 from .trace import read_csv
+from ..runtime.interrupts import quits_cleanly
 
 
 load_trace = read_csv  # one reader of trace files (a last line cut short is left out, with a warning)
 
 
-def load_mcap(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+def load_mcap(path: Path, progress=None) -> tuple[dict[str, np.ndarray], dict]:
     """The trace columns the figures use, from an MCAP of this project (master and slave
-    topics: the master's ticks, each paired with the slave message nearest in time)."""
+    topics: the master's ticks, each paired with the slave message nearest in time).
+    ``progress``: as ``mcap_trace.read_trace``'s."""
     from ..runtime.mcap_trace import read_trace
     from mcap.reader import make_reader
-    d = read_trace(path)
+    d = read_trace(path, progress)
     if "master" not in d or "slave" not in d:
         raise ValueError(f"{path}: needs both /master/* and /slave/* topics (a run of teleop-experiment)")
     m, s = d["master"], d["slave"]
@@ -72,11 +75,26 @@ def envelope(t: np.ndarray, y: np.ndarray, points: int = ENVELOPE_POINTS) -> tup
     return t[idx], y[idx]
 
 
-def figure_header(scenario: str, delay_ms_each_way: float, eps_rad) -> dict:
-    """What the figures take from a run's summary (its name, delay and thresholds), as the
-    summary has it (``metrics.summarize``): for a writer that draws before the summary exists."""
-    return {"scenario": scenario, "delay_ms_each_way": delay_ms_each_way,
+def figure_header(scenario: str, delay_ms_each_way: float, eps_rad, duration_s: float | None = None) -> dict:
+    """What the figures take from a run's summary (its name, delay, thresholds and planned
+    duration), as the summary has it (``metrics.summarize``): for a writer that draws before
+    the summary exists."""
+    head = {"scenario": scenario, "delay_ms_each_way": delay_ms_each_way,
             "joints": {f"joint{j + 1}": {"threshold_deg": round(math.degrees(eps_rad[j]), 4)} for j in range(3)}}
+    if duration_s is not None:
+        head["duration_s"] = duration_s
+    return head
+
+
+def cut_short_note(summary: dict, t: np.ndarray) -> str | None:
+    """The words a cut-short run's figures carry: its summary says ``interrupted``, or its
+    trace ends before the planned duration (a writer that drew before the summary existed)."""
+    planned = summary.get("planned_duration_s", summary.get("duration_s"))
+    reached = float(t[-1]) if len(t) else 0.0
+    if summary.get("interrupted") or (planned is not None and reached < float(planned) - 0.05):
+        return (f"INTERRUPTED at t = {reached:.1f} s" + (f" of {float(planned):g} s" if planned is not None else "")
+                + ": the run was cut short")
+    return None
 
 
 def figure_labels(summary: dict, name: str = "", thresholds_deg: tuple[float, float, float] | None = None,
@@ -94,18 +112,19 @@ def figure_labels(summary: dict, name: str = "", thresholds_deg: tuple[float, fl
 
 
 def plot_dir(out: Path, thresholds_deg: tuple[float, float, float] | None = None, title: str = "",
-             source: Path | None = None) -> list[Path]:
+             source: Path | None = None, progress=None) -> list[Path]:
     """Draw joint1.png..joint3.png into ``out``, from ``source`` (an MCAP) or ``out/trace.csv``
     (with ``out/summary.json`` for the thresholds and the title, unless given)."""
     if source is not None and source.suffix == ".mcap":
-        tr, summary = load_mcap(source)
+        tr, summary = load_mcap(source, progress)
     else:
         tr = load_trace(out / "trace.csv")
         summary_path = out / "summary.json"
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     eps, title = figure_labels(summary, out.name, thresholds_deg, title)
     contact = contact_intervals(tr)
-    return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title) for j in (1, 2, 3)]
+    note = cut_short_note(summary, tr["t"])
+    return [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title, note) for j in (1, 2, 3)]
 
 
 ONSET_TICKS = 80  # 50 ms at 1600 Hz: what a contact adds to the torque as it begins
@@ -178,9 +197,10 @@ def load_matplotlib():
     return plt
 
 
-def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact, eps_deg: float, title: str):
+def draw_joint(path, j: int, tr: dict[str, np.ndarray], contact, eps_deg: float, title: str,
+               note: str | None = None):
     """Joint ``j``'s figure, laid out and drawn at once (``JointFigure``); returns ``path``."""
-    return JointFigure(j, eps_deg, title).finish(path, tr, contact)
+    return JointFigure(j, eps_deg, title).finish(path, tr, contact, note)
 
 
 # the tick marks made with a figure's layout, per axis: about what its draw uses (matplotlib
@@ -243,14 +263,19 @@ class JointFigure:
             if (legend := a.get_legend()) is not None:
                 legend.get_window_extent(renderer)
 
-    def finish(self, path, tr: dict[str, np.ndarray], contact):
+    def finish(self, path, tr: dict[str, np.ndarray], contact, note: str | None = None):
         """The data in (``tr``: the trace's columns; ``contact``: the intervals to shade, a
         list, or ``contact_intervals``'s per joint, of which this joint's), the axes scaled to
         them, saved to ``path`` (a file name or a binary file object; None: drawn, not saved);
-        returns ``path``."""
+        returns ``path``.  ``note``: a run cut short says so across the top axes
+        (``cut_short_note``)."""
         j, t = self.j, tr["t"]
         if isinstance(contact, dict):
             contact = contact[j]
+        if note:
+            self.axes[0].text(0.5, 0.5, note, transform=self.axes[0].transAxes, ha="center", va="center",
+                              fontsize=12, color="tab:red", weight="bold",
+                              bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "tab:red"})
         for key in ("q_m", "q_s", "e_m"):
             self.lines[key].set_data(*envelope(t, np.degrees(tr[f"{key}{j}"])))
         for key in ("tau_s", "tau_h"):  # N·m -> mN·m
@@ -287,32 +312,61 @@ def warm_up() -> None:
     plt.close(fig)
 
 
+def _reading_bar(path: Path):
+    """What ``teleop-plot`` shows while it reads an MCAP: a bar on a terminal, a line in a pipe."""
+    def make(total):
+        if sys.stderr.isatty():
+            from .progress import terminal_bar
+            return terminal_bar(total, unit="msg", unit_scale=True, desc=f"reading {path.name}")
+        print(f"teleop-plot: reading {path}" + (f" ({total} messages)" if total else ""), file=sys.stderr, flush=True)
+        return None
+    return make
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="teleop-plot", description=__doc__.split("\n\n")[0].replace("``", ""),
+                                epilog="Prints the paths it wrote, one a line. Exit 2, with one line, when the "
+                                       "input is missing or not a trace of this project.")
+    p.add_argument("dir", metavar="DIR | RUN.mcap",
+                   help="experiment directory holding trace.csv (and summary.json), or an MCAP recording "
+                        "(teleop-experiment --record, a daemon's --record x.mcap)")
+    p.add_argument("--out", metavar="DIR", help="directory for joint1.png..joint3.png (created; default: DIR, or the MCAP "
+                                 "file's directory)")
+    return p
+
+
+@quits_cleanly("teleop-plot")
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="teleop-plot", description=__doc__.splitlines()[0])
-    p.add_argument("dir", help="experiment directory holding trace.csv (and summary.json), or a RUN.mcap")
-    args = p.parse_args(argv)
-    out = Path(args.dir)
-    if out.suffix == ".mcap":
-        if not out.is_file():
-            print(f"teleop-plot: {out}: file not found", file=sys.stderr)
-            return 2
-        try:
-            for path in plot_dir(out.parent, source=out):
-                print(path)
-        except ValueError as exc:
-            print(f"teleop-plot: {exc}", file=sys.stderr)
-            return 2
-        return 0
-    if not (out / "trace.csv").exists():
-        print(f"teleop-plot: {out / 'trace.csv'}: file not found", file=sys.stderr)
+    args = build_parser().parse_args(argv)
+    src = Path(args.dir)
+    mcap = src.suffix == ".mcap"
+    missing = src if mcap else src / "trace.csv"
+    if not missing.is_file():
+        print(f"teleop-plot: {missing}: file not found", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else (src.parent if mcap else src)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"teleop-plot: --out: cannot create the directory {out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     try:
-        paths = plot_dir(out)
+        if mcap:
+            paths = plot_dir(out, source=src, progress=_reading_bar(src))
+        elif out != src:  # a trace directory drawn elsewhere: its summary for the labels
+            summary_path = src / "summary.json"
+            summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+            tr = load_trace(src / "trace.csv")
+            eps, title = figure_labels(summary, src.name)
+            contact, note = contact_intervals(tr), cut_short_note(summary, tr["t"])
+            paths = [draw_joint(out / f"joint{j}.png", j, tr, contact, eps[j - 1], title, note) for j in (1, 2, 3)]
+        else:
+            paths = plot_dir(out)
     except ValueError as exc:  # a trace that is not one (its file and row named)
         print(f"teleop-plot: {exc}", file=sys.stderr)
         return 2
     except KeyError as exc:
-        print(f"teleop-plot: {out / 'trace.csv'}: no column {exc.args[0]} (not a trace of teleop-experiment)",
+        print(f"teleop-plot: {missing}: no column {exc.args[0]} (not a trace of teleop-experiment)",
               file=sys.stderr)
         return 2
     for path in paths:

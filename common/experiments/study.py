@@ -11,18 +11,32 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 from ..core.schemes import SCHEMES
 from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
+from ..runtime.interrupts import quits_cleanly
 
 
 def _run(mode: str, scenario: str, delay: float, out: Path, extra: list[str]) -> int:
     cmd = [sys.executable, "-m", "common.experiments.cli", "--scenario", scenario, "--mode", mode,
            "--delay-ms", str(delay), "--out", str(out)] + extra
-    return subprocess.call(cmd)
+    child = subprocess.Popen(cmd)
+    try:
+        return child.wait()
+    except KeyboardInterrupt:  # a terminal's Ctrl-C reached the run too: it ends itself, files whole
+        try:
+            child.wait(timeout=2)
+        except subprocess.TimeoutExpired:  # the Ctrl-C was this process's alone: passed on
+            child.send_signal(signal.SIGINT)
+            try:
+                child.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                child.kill()
+        raise
 
 
 def _fmt(v, digits=2) -> str:
@@ -233,6 +247,7 @@ def feedback_direction(trace_csv: Path, eps_deg=(3.0, 7.0, 7.0), always: bool = 
     return out
 
 
+@quits_cleanly("teleop-study")
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.schemes:

@@ -24,13 +24,14 @@ from ..settings.cli import RunOptions, StartError
 from ..settings.network import NetSettings
 from ..settings.side import SideConfig
 from . import ostune
+from .ports import FOXGLOVE_HOST, claim_tcp_port
+from .record_spec import daemon_spec
 from .recorder import TraceRecorder
 from .telemetry import Telemetry, daemon_summary, status_record, write_json_atomic
 
 
 # datagrams read per wake-up at most: a flood cannot hold the loop, the rest waits in the queue
 READ_BATCH = 256
-
 
 class Daemon:
     def __init__(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
@@ -46,29 +47,21 @@ class Daemon:
         self.delay_line = net.faults.delay_line()
         self.recorder = None
         self._status_writer = None
-        if run.record or run.foxglove_port:
-            spec = {"kind": "mcap" if (run.record or "").endswith(".mcap") else "csv", "role": self.name,
-                    "columns": list(side.COLUMNS),
-                    "thresholds": list(cfg.thresholds.eps) if self.name == "master" else [0.0, 0.0, 0.0],
-                    "metadata": {"run": {"role": self.name, "config": cfg.path, "rate_hz": cfg.rate_hz,
-                                         "listen": f"{net.listen[0]}:{net.listen[1]}",
-                                         "peer": f"{net.peer[0]}:{net.peer[1]}",
-                                         "injected": net.faults.as_dict(), "clock": "CLOCK_MONOTONIC"}}}
-            scene = side.device.scene()
-            if scene:  # the obstacles in 3D (the simulated slave knows them)
-                from .mcap_trace import scene_entities
-                spec["scene"] = scene_entities(scene, self.name)
-            if run.foxglove_port:  # the live view, served by the writer process, off the loop
-                spec["foxglove_port"] = run.foxglove_port
-                spec["no_file"] = run.record is None
-            try:
-                self.recorder = TraceRecorder(run.record, ("t",) + side.COLUMNS + ("link_ok",),
-                                              ("%.6f",) + side.FORMATS + ("%d",), spec=spec)
-            except OSError as exc:
-                raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
         self.sock: socket.socket | None = None
-        self.peer_addr = None
         self._family = socket.AF_INET6 if ":" in net.listen[0] else socket.AF_INET
+        self.rcvbuf: int | None = None
+        self._sock_inode: int | None = None
+        # every port claimed before any work (the trace writer, the device): a busy one is the
+        # one line of a refused start, exit 2
+        self.sock = self._bind()
+        try:
+            if run.foxglove_port:
+                claim_tcp_port(FOXGLOVE_HOST, run.foxglove_port, "--foxglove-port")
+            self._start_recorder(side, cfg, net, run)
+        except BaseException:
+            self.sock.close()
+            raise
+        self.peer_addr = None
         self._next_resolve = self._next_resolve_log = 0.0
         self.timer = None
         self.stop_event: asyncio.Event | None = None
@@ -79,12 +72,19 @@ class Daemon:
         self._qos_fd: int | None = None
         self.qos_held = False
         self.rt_held = 0
-        self._sock_inode: int | None = None
         self.kernel_drops: int | None = None
-        self.rcvbuf: int | None = None
         self.exception: str | None = None
         self.exit_code = 0
         self._next_wait_warning = 0.0
+
+    def _start_recorder(self, side, cfg: SideConfig, net: NetSettings, run: RunOptions) -> None:
+        if run.record or run.foxglove_port:
+            spec = daemon_spec(side, cfg, net, run)
+            try:
+                self.recorder = TraceRecorder(run.record, ("t",) + side.COLUMNS + ("link_ok",),
+                                              ("%.6f",) + side.FORMATS + ("%d",), spec=spec)
+            except OSError as exc:
+                raise StartError(f"cannot write the trace {run.record}: {exc.strerror}") from None
 
     # -- network ---------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
@@ -184,6 +184,10 @@ class Daemon:
         return "up" if self.side.link_ok else self.side.endpoint.link.value
 
     def _status(self, now: float) -> None:
+        if self.recorder is not None and self.recorder.failed:  # a recording asked for and not made
+            self.log.error("the recording stopped (%s): stopping", self.recorder.failure)
+            self.exit_code = 1
+            self.stop("record_error")
         self.telemetry.status_line(self.log, self.side.endpoint.counters, self.delay_line.dropped,
                                    self.delay_line.sent, self._link_word())
         self._next_status = now + 1.0
@@ -232,8 +236,9 @@ class Daemon:
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         self.stop_event = asyncio.Event()
-        sock = self._bind()
-        self.sock = sock
+        if self.sock is None:
+            self.sock = self._bind()
+        sock = self.sock
         loop.add_reader(sock.fileno(), self.on_readable)
         dev = self.side.device
         try:
@@ -325,6 +330,9 @@ class Daemon:
             self.sock.close()
         if self.recorder is not None:
             self.recorder.close()
+            if self.recorder.failed and not self.exit_code:  # never a silent loss of the recording
+                self.log.error("the recording is incomplete (%s)", self.recorder.failure)
+                self.exit_code = 1
         if self._qos_fd is not None:
             os.close(self._qos_fd)
             self._qos_fd = None

@@ -7,7 +7,8 @@ effort N*m: the torque applied), and ``teleop_msgs/msg/SideStatus`` on ``/master
 or ``/slave/status`` (the errors, thresholds, safety state, link, faults, contact).  The
 run's configuration (and, where the writer knows it, its summary) is MCAP metadata.  Log
 time is the sender's clock in nanoseconds (the daemons: CLOCK_MONOTONIC; virtual runs:
-the run's time).
+the run's time); the static topics (robot_description, /tf_static, /scene) are logged at
+the first data message's time, so every message lies within the data's time span.
 
 ``McapSink`` is used by the trace writer process (a daemon's ``--record x.mcap``: the loop
 only packs rows, as for CSV) and by ``teleop-experiment --record x.mcap``.  It writes
@@ -42,20 +43,32 @@ class McapSink:
         self.tf = self.w.register_channel("/tf", "cdr", tf)
         tf_static = self.w.register_channel("/tf_static", "cdr", tf)
         self.channels = {}
+        # the static topics wait for the first data message and are logged at its time: the
+        # file's time line is the data's (a daemon's CLOCK_MONOTONIC starts days from 0)
+        self._static: list[tuple] = []
         for role in roles:
             self.channels[role] = (self.w.register_channel(f"/{role}/joint_states", "cdr", js),
                                    self.w.register_channel(f"/{role}/status", "cdr", ss))
             desc = self.w.register_channel(f"/{role}/robot_description", "cdr", st)
-            self.w.add_message(desc, 0, ros2.string_message(robot_description(role)), 0)
-            self.w.add_message(tf_static, 0, ros2.tf_message(0.0, static_transforms(role)), 0)
+            self._static.append((desc, ros2.string_message(robot_description(role))))
+            self._static.append((tf_static, None, role))  # stamped with the first data time
         if scene:  # the obstacles, once, as ROS 2 markers: every channel decodes with mcap_ros2
             ma = self.w.register_schema("visualization_msgs/msg/MarkerArray", "ros2msg", ros2.MARKER_ARRAY_DEF.encode())
-            self.w.add_message(self.w.register_channel(SCENE_TOPIC, "cdr", ma), 0, ros2.marker_array(scene), 0)
+            self._static.append((self.w.register_channel(SCENE_TOPIC, "cdr", ma), ros2.marker_array(scene)))
         for name, value in (metadata or {}).items():
             self.metadata(name, value)
         self.messages = 0
         self._ticks = {role: 0 for role in roles}
         self.closed = False
+
+    def _log_static(self, t: float) -> None:
+        ns = int(t * 1e9) if t >= 0 else 0
+        for item in self._static:
+            channel, data = item[0], item[1]
+            if data is None:  # /tf_static, its stamp the first data time too
+                data = ros2.tf_message(t if t >= 0 else 0.0, static_transforms(item[2]))
+            self.w.add_message(channel, ns, data, ns)
+        self._static = []
 
     def metadata(self, name: str, value: dict) -> None:
         # MCAP metadata maps strings to strings: nested values as JSON
@@ -64,6 +77,8 @@ class McapSink:
     def add(self, role: str, t: float, q, qd, effort, error, threshold, mode: int, link_ok: bool,
             faults: int, contact_mask: int) -> None:
         js, st = self.channels[role]
+        if self._static:
+            self._log_static(t)
         ns = int(t * 1e9) if t >= 0 else 0
         self.w.add_message(js, ns, ros2.joint_state(t, q, qd, effort), ns)
         self.w.add_message(st, ns, ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), ns)
@@ -77,6 +92,8 @@ class McapSink:
     def close(self) -> None:
         if not self.closed:
             self.closed = True
+            if self._static:  # no data came: the static topics at 0, so that the file still has them
+                self._log_static(0.0)
             self.w.finish()
             self.stream.flush()
 
@@ -101,18 +118,31 @@ def add_side_row(sink: McapSink, role: str, columns: tuple, row: tuple, threshol
              int(row[im]), row[il] > 0.5, int(row[ifa]), int(row[imask]) if imask is not None else 0)
 
 
-def read_trace(path) -> dict:
+def read_trace(path, progress=None) -> dict:
     """An MCAP of this project back as arrays per topic field (teleop-plot): for each role,
-    t, q (n x 3), effort, error, mode, link_ok, contact_mask."""
+    t, q (n x 3), effort, error, mode, link_ok, contact_mask.  ``progress(total)``: a bar's
+    maker, given how many messages will be read (from the file's summary); its ``update(n)``
+    is called as they are, its ``close()`` at the end."""
     import numpy as np
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     out: dict = {}
+    topics = [f"/{r}/{k}" for r in ("master", "slave") for k in ("joint_states", "status")]
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=[f"/{r}/{k}" for r in ("master", "slave") for k in ("joint_states", "status")]):
+        bar = None
+        if progress is not None:
+            summary = reader.get_summary()
+            total = None
+            if summary is not None and summary.statistics is not None:
+                ids = {cid for cid, ch in summary.channels.items() if ch.topic in topics}
+                total = sum(n for cid, n in summary.statistics.channel_message_counts.items() if cid in ids)
+            bar = progress(total)
+        k = 0
+        for k, (schema, channel, message, decoded) in enumerate(reader.iter_decoded_messages(topics=topics), 1):
+            if bar is not None and k % 4096 == 0:
+                bar.update(4096)
             role = channel.topic.split("/")[1]
             d = out.setdefault(role, {"js_t": [], "q": [], "qd": [], "effort": [], "st_t": [], "error": [],
                                       "mode": [], "link_ok": [], "contact_mask": []})
@@ -129,6 +159,9 @@ def read_trace(path) -> dict:
                 d["mode"].append(decoded.mode)
                 d["link_ok"].append(decoded.link_ok)
                 d["contact_mask"].append(decoded.contact_mask)
+        if bar is not None:
+            bar.update(k % 4096)
+            bar.close()
     return {role: {k: np.asarray(v, float) for k, v in d.items()} for role, d in out.items()}
 
 
@@ -136,22 +169,30 @@ class FoxgloveSink:
     """The same topics served live over Foxglove's WebSocket protocol (``--foxglove-port N``),
     from the trace writer process: the control loop only packs rows, as for a file.  One row
     in ``every`` is published (at 1600 Hz and every=10: 160 messages a second a topic, what a
-    plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s)."""
+    plot or a 3D view needs), in batches as the loop hands them over (every 0.2 s).
+    ``role``: one side's name (a daemon), or a tuple of both (``teleop-experiment --mode
+    realtime --foxglove-port``: the pair on one port, ``common.experiments.live``).  The
+    topics sent once in a file (robot_description, /scene) are re-sent about once a second:
+    the WebSocket protocol has no latched topics, and a viewer that connects late needs them."""
 
-    def __init__(self, port: int, role: str, columns: list[str], thresholds, every: int = 10,
+    def __init__(self, port: int, role, columns: list[str], thresholds, every: int = 10,
                  host: str = "127.0.0.1", scene: list[dict] | None = None) -> None:
         import foxglove
-        self.server = foxglove.start_server(name=f"omni-teleop {role}", host=host, port=port)
+        roles = (role,) if isinstance(role, str) else tuple(role)
+        self.server = foxglove.start_server(name=f"omni-teleop {' + '.join(roles)}", host=host, port=port)
         js = foxglove.Schema(name="sensor_msgs/msg/JointState", encoding="ros2msg", data=ros2.JOINT_STATE_DEF.encode())
         ss = foxglove.Schema(name="teleop_msgs/msg/SideStatus", encoding="ros2msg", data=ros2.SIDE_STATUS_DEF.encode())
-        self.js = foxglove.Channel(f"/{role}/joint_states", schema=js, message_encoding="cdr")
-        self.st = foxglove.Channel(f"/{role}/status", schema=ss, message_encoding="cdr")
+        st = foxglove.Schema(name="std_msgs/msg/String", encoding="ros2msg", data=ros2.STRING_DEF.encode())
+        self.js = {r: foxglove.Channel(f"/{r}/joint_states", schema=js, message_encoding="cdr") for r in roles}
+        self.st = {r: foxglove.Channel(f"/{r}/status", schema=ss, message_encoding="cdr") for r in roles}
+        self.desc = {r: foxglove.Channel(f"/{r}/robot_description", schema=st, message_encoding="cdr") for r in roles}
+        self._desc = {r: ros2.string_message(robot_description(r)) for r in roles}
         tf = foxglove.Schema(name="tf2_msgs/msg/TFMessage", encoding="ros2msg", data=ros2.TF_MESSAGE_DEF.encode())
         self.tf = foxglove.Channel("/tf", schema=tf, message_encoding="cdr")
-        self.role, self.columns, self.thresholds, self.every = role, columns, thresholds, every
-        self._n = 0
+        self.columns, self.thresholds, self.every = columns, thresholds, every
+        self._n = {r: 0 for r in roles}
         self.scene = None
-        if scene:  # re-sent about once a second: the WebSocket protocol has no latched topics
+        if scene:
             self._scene = ros2.marker_array(scene)
             ma = foxglove.Schema(name="visualization_msgs/msg/MarkerArray", encoding="ros2msg",
                                  data=ros2.MARKER_ARRAY_DEF.encode())
@@ -159,15 +200,17 @@ class FoxgloveSink:
 
     # the McapSink interface that add_side_row uses
     def add(self, role, t, q, qd, effort, error, threshold, mode, link_ok, faults, contact_mask) -> None:
-        self._n += 1
-        if self._n % self.every:
+        n = self._n[role] = self._n[role] + 1
+        if n % self.every:
             return
         ns = int(t * 1e9) if t >= 0 else 0
-        self.js.log(ros2.joint_state(t, q, qd, effort), log_time=ns)
-        self.st.log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
-        if self.scene is not None and self._n % (160 * self.every) == self.every:
-            self.scene.log(self._scene, log_time=ns)
-        if self._n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
+        self.js[role].log(ros2.joint_state(t, q, qd, effort), log_time=ns)
+        self.st[role].log(ros2.side_status(t, error, threshold, mode, link_ok, faults, contact_mask), log_time=ns)
+        if n % (160 * self.every) == self.every:  # about once a second, from the first published row
+            self.desc[role].log(self._desc[role], log_time=ns)
+            if self.scene is not None and role == "slave":
+                self.scene.log(self._scene, log_time=ns)
+        if n % (3 * self.every) == 0:  # the arm in 3D at about 50 Hz (with the base where it stands)
             self.tf.log(ros2.tf_message(t, static_transforms(role)[:1] + joint_transforms(role, q)
                                         + static_transforms(role)[1:]), log_time=ns)
 
