@@ -9,7 +9,25 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast demo study compare compose bench clean
+.PHONY: test test-fast demo study compare compose bench clean web chromium
+
+# the browser master's page: three.js from the npm registry at the version web/package-lock.json
+# pins (npm ci checks its integrity hash), copied into the package's static directory; no CDN
+# at run time.  Without npm the page's 3D view is missing and the master's log says so.
+WEB_VENDOR := common/runtime/web/vendor
+$(WEB_VENDOR)/three.module.js: web/package.json web/package-lock.json
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --prefix web --no-audit --no-fund --silent && mkdir -p $(WEB_VENDOR) && \
+	  cp web/node_modules/three/build/three.module.js web/node_modules/three/build/three.core.js \
+	     web/node_modules/three/LICENSE $(WEB_VENDOR)/; \
+	else echo "make: npm not found: the browser page's three.js is not vendored (apt-get install npm)"; fi
+web: $(WEB_VENDOR)/three.module.js
+
+# the browser tests' Chromium (Debian's; Playwright drives it, downloads none)
+chromium:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { command -v apt-get >/dev/null 2>&1 && (apt-get update -q && apt-get install -y -q chromium) || \
+	    echo "make: no chromium and no apt-get: the browser tests will skip"; }
 
 # the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours): an edit
 # rebuilds them; until then they run from their source, with a warning
@@ -34,13 +52,13 @@ $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c 
 	fi
 	touch $(STAMP)
 
-test: $(STAMP)
+test: $(STAMP) web chromium
 	$(PY) -m pytest -q
 
-test-fast: $(STAMP)
+test-fast: $(STAMP) web
 	$(PY) -m pytest -q -m unit
 
-demo: $(STAMP)
+demo: $(STAMP) web
 	$(VENV)/bin/teleop-experiment --scenario config/scenarios/paper.yaml --mode realtime --out out/demo
 
 study: $(STAMP)
@@ -83,4 +101,4 @@ bench: $(STAMP)
 	$(PY) bench/interruptions.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build common/model/*.so
+	rm -rf $(VENV) out .pytest_cache build common/model/*.so web/node_modules $(WEB_VENDOR)

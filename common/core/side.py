@@ -231,8 +231,10 @@ class MasterSide(Side):
 
     role: ClassVar[str] = "master"
     COLUMNS: ClassVar[tuple[str, ...]] = ("q_m1", "q_m2", "q_m3", "e_m1", "e_m2", "e_m3", "tau_h1", "tau_h2", "tau_h3",
-               "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3", "energy_m")
-    FORMATS: ClassVar[tuple[str, ...]] = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",)
+               "script_t", "seq", "answers", "mode", "faults", "qd_m1", "qd_m2", "qd_m3", "energy_m",
+               "clutch", "feedback_gain", "clutch_offset1", "clutch_offset2", "clutch_offset3")
+    FORMATS: ClassVar[tuple[str, ...]] = ("%.7g",) * 9 + ("%.6f", "%d", "%d", "%d", "%d") + ("%.7g",) * 3 + ("%.9g",) \
+        + ("%d", "%.4g") + ("%.7g",) * 3
 
     def __init__(self, core: MasterCore, endpoint: Endpoint, device: Device, log: logging.Logger | None = None,
                  script_start: str = "link_up") -> None:
@@ -283,13 +285,18 @@ class MasterSide(Side):
         latest = core.latest
         script_t = now - self.script_started if self.script_started is not None else -1.0
         qd = core.last[1]
+        dev = self.device
+        off = dev.clutch_offset
         return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
                 state.seq, latest.answers if latest is not None else 0, int(core.mode), self.faults,
-                qd[0], qd[1], qd[2], core.observer.total())
+                qd[0], qd[1], qd[2], core.observer.total(), dev.clutched, dev.feedback_gain, off[0], off[1], off[2])
 
     def _row_unreadable(self, q) -> tuple:
+        dev = self.device
+        off = dev.clutch_offset
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode),
-                self.faults, NAN, NAN, NAN, self.core.observer.total())
+                self.faults, NAN, NAN, NAN, self.core.observer.total(), dev.clutched, dev.feedback_gain,
+                off[0], off[1], off[2])
 
     def summary(self) -> dict:
         return {**super().summary(), "core_unmatched": self.core.unmatched, "script_started": self.script_started}

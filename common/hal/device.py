@@ -112,6 +112,12 @@ class Device:
     while obstacle i is touched.  0 on hardware, which cannot know."""
     env_torque: Vec3 = (0.0, 0.0, 0.0)
     """The environment's torque on the joints where known (simulator), N*m; zero on hardware."""
+    clutched = 0
+    """1 while a master's clutch is pressed (``common.hal.clutch``); 0 on a device without one."""
+    feedback_gain = 1.0
+    """The gain applied to the master's feedback this tick (``common.hal.clutch``), 0..1."""
+    clutch_offset: Vec3 = (0.0, 0.0, 0.0)
+    """What the clutch has put between the device and the core: device = core's q + offset, rad."""
 
     def __init__(self, torque_limit: Vec3) -> None:
         if len(torque_limit) != 3 or not all(math.isfinite(v) and v > 0 for v in torque_limit):
@@ -173,6 +179,10 @@ class Device:
         {"type": "joint_wall", "joint" (1-3), "position" (rad), "side"}; [] on hardware."""
         return []
 
+    def button_pressed(self) -> bool:
+        """The device's clutch button (a stylus button on OpenHaptics); False where none."""
+        return False
+
     def diagnostics(self) -> dict:
         """Counters of the backend for the summary (the OpenHaptics servo's); {} when none."""
         return {}
@@ -223,6 +233,7 @@ class Device:
 BACKENDS: Final[dict[str, str]] = {
     "simulated": "common.hal.sim.plant:SimulatedOmni",
     "openhaptics": "common.hal.openhaptics:OpenHapticsOmni",
+    "browser": "common.hal.browser:BrowserOmni",
 }
 
 

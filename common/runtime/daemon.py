@@ -25,7 +25,7 @@ from ..settings.network import NetSettings
 from ..settings.side import SideConfig
 from . import ostune
 from .recorder import TraceRecorder
-from .telemetry import Telemetry, daemon_summary, status_record, write_json_atomic
+from .telemetry import Telemetry, clutch_status, daemon_summary, status_record, write_json_atomic
 
 
 # datagrams read per wake-up at most: a flood cannot hold the loop, the rest waits in the queue
@@ -85,6 +85,8 @@ class Daemon:
         self.exception: str | None = None
         self.exit_code = 0
         self._next_wait_warning = 0.0
+        self.browser = None  # the browser page's server (--http, master)
+        self.page_scene: list[dict] = []  # the scenario's obstacles for the page, where known
 
     # -- network ---------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
@@ -207,6 +209,8 @@ class Daemon:
         the end (``wait``) the last record is written before returning."""
         record = status_record(self.name, state, self.telemetry.ticks, self._link_word(),
                                self.side.core.mode.name, self.exit_reason)
+        if self.name == "master":  # the clutch and the gain where the operator's tools look
+            record.update(clutch_status(self.side.device))
         if self._status_writer is None:
             self._status_writer = StatusWriter(self.run_options.status_file, self.log)
         self._status_writer.put(record)
@@ -234,6 +238,9 @@ class Daemon:
         self.stop_event = asyncio.Event()
         sock = self._bind()
         self.sock = sock
+        if self.run_options.http is not None:  # the browser page (common.runtime.browser_server)
+            from .browser_server import start_page
+            self.browser = await start_page(self, sock)
         loop.add_reader(sock.fileno(), self.on_readable)
         dev = self.side.device
         try:
@@ -287,6 +294,8 @@ class Daemon:
             loop.remove_reader(sock.fileno())
             if ticker is not None:
                 ticker.cancel()
+            if self.browser is not None:
+                await self.browser.close()
             self._shutdown()
         return self.exit_code
 
@@ -339,7 +348,10 @@ class Daemon:
         self.log.info("%s stopped: %s after %d ticks", self.name, self.exit_reason, self.telemetry.ticks)
 
     def summary(self, now: float) -> dict:
-        return daemon_summary(self, now)
+        out = daemon_summary(self, now)
+        if self.browser is not None:
+            out["browser"] = self.browser.summary()
+        return out
 
 
 class StatusWriter:

@@ -50,8 +50,13 @@ def _run(role: str, args) -> tuple[int, Exception | None]:
                             max_age_s=net.max_age_s, hello_interval_s=net.hello_interval_ms / 1000.0,
                             scheme=cfg.scheme.code)
         del key
-        side = build_side(cfg, endpoint, build_device(cfg, scenario), logging.getLogger(f"teleop.{role}"))
+        # a master daemon's device behind the clutch and gain layer: the page or a button may use it
+        device = build_device(cfg, scenario, clutch=role == "master")
+        side = build_side(cfg, endpoint, device, logging.getLogger(f"teleop.{role}"))
         daemon = Daemon(side, cfg, net, run)
+        if scenario is not None and run.http is not None:  # the obstacles, for the page (the slave has them)
+            from ..hal.sim.environment import describe
+            daemon.page_scene = describe(scenario.obstacles)
     except (ConfigError, StartError, DeviceError) as exc:
         return EXIT_CONFIG, exc
     try:

@@ -96,6 +96,13 @@ def status_record(role: str, state: str, ticks: int, link: str, mode: str, exit_
             "mode": mode, "exit_reason": exit_reason, "pid": os.getpid()}
 
 
+def clutch_status(dev) -> dict:
+    """A master's clutch and feedback gain for its status file (``common.hal.clutch``)."""
+    return {"clutch": bool(dev.clutched), "feedback_gain": round(dev.feedback_gain, 4),
+            "feedback_gain_set": getattr(dev, "gain_set", dev.feedback_gain),
+            "clutch_offset": [round(v, 6) for v in dev.clutch_offset]}
+
+
 def daemon_summary(d, now: float) -> dict:
     """The summary a daemon (``common.runtime.daemon.Daemon``) writes at exit."""
     c = d.side.endpoint.counters

@@ -29,8 +29,33 @@ def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
                      torque_limit=limit)
 
 
-def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) -> Device:
-    """The device of ``cfg.backend``; a simulated one hosts the scenario's environment."""
+def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0, clutch: bool | None = None) -> Device:
+    """The device of ``cfg.backend``; a simulated one hosts the scenario's environment.  A
+    master's device is put behind the clutch and feedback-gain layer (``common.hal.clutch``)
+    when ``clutch`` is True (the daemons: the page or a button may use it at any time) or,
+    when None, where the configuration asks for it (a gain below 1, a clutch schedule)."""
+    device = _backend_device(cfg, scenario, t0)
+    if cfg.role != "master":
+        return device
+    c = cfg.clutch
+    if clutch or (clutch is None and (c.feedback_gain != 1.0 or c.schedule)):
+        from ..hal.clutch import with_clutch
+        return with_clutch(device, feedback_gain=c.feedback_gain, reengage_s=c.reengage_s, schedule=c.schedule)
+    return device
+
+
+def _backend_device(cfg: SideConfig, scenario: Scenario | None, t0: float) -> Device:
+    me = scenario.model_error if scenario is not None else None
+    sim = cfg.simulated
+    if cfg.backend == "browser":
+        b = cfg.browser
+        plant = cfg.model.build(me.k_scale if me is not None else None)
+        kwargs = {"viscous": me.viscous, "coulomb": me.coulomb} if me is not None else {}
+        q0 = scenario.motion.start_position if scenario is not None else (0.0, 0.3, 0.3)
+        return make_device("browser", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
+                           encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,
+                           restitution=sim.restitution, stiffness=b.stiffness, damping=b.damping,
+                           reach_m=b.reach_m, max_speed=b.max_speed, jump_m=b.jump_m, t0=t0, **kwargs)
     if cfg.backend == "openhaptics":
         oh = cfg.openhaptics
         from ..hal.openhaptics import JointMap
@@ -39,7 +64,6 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
                            joint_map=JointMap(oh.joint_sign, oh.joint_offset, oh.elbow),
                            watchdog_ms=oh.watchdog_ms, ramp_ms=oh.ramp_ms, recover_ms=oh.recover_ms,
                            calibration_timeout_s=oh.calibration_timeout_s, servo_rt_priority=oh.servo_rt_priority)
-    me = scenario.model_error if scenario is not None else None
     plant = cfg.model.build(me.k_scale if me is not None else None)
     if cfg.role == "master":
         if scenario is None:
@@ -58,7 +82,6 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) ->
     kwargs = {}
     if me is not None:
         kwargs = {"viscous": me.viscous, "coulomb": me.coulomb}
-    sim = cfg.simulated
     return make_device("simulated", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
                        encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,
                        restitution=sim.restitution,

@@ -43,6 +43,8 @@ class RunOptions:
     summary_json: str | None = None
     status_file: str | None = None
     foxglove_port: int | None = None
+    http: tuple[str, int] | None = None
+    """The browser page's HOST:PORT (master), or None: no page served."""
 
 
 def build_parser(role: str) -> argparse.ArgumentParser:
@@ -70,6 +72,15 @@ def build_parser(role: str) -> argparse.ArgumentParser:
                    help="allow a non-loopback address without a key (datagrams unauthenticated)")
     p.add_argument("--scheme", choices=SCHEMES,
                    help="bilateral scheme, over control.scheme: paper | tdpa | wave (both sides must agree)")
+    if role == "master":
+        p.add_argument("--backend", choices=("simulated", "openhaptics", "browser"),
+                       help="master device backend, over device.backend (default: browser with --http, else the config's)")
+        p.add_argument("--http", metavar="HOST:PORT",
+                       help="serve the browser page and its WebSocket here (default device.browser.http, "
+                            "127.0.0.1:18700, with the browser backend); chooses the browser backend unless --backend says another")
+        p.add_argument("--http-insecure", action="store_true",
+                       help="allow --http on a non-loopback address without the pair's key (pages unauthenticated)")
+        p.add_argument("--feedback-gain", type=float, help="feedback gain (force scaling) 0..1, over control.feedback_gain")
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
     p.add_argument("--record", help="per-tick trace: CSV, or MCAP with ROS 2 messages when PATH ends in .mcap")
     p.add_argument("--summary-json", help="summary written at exit")
@@ -87,8 +98,10 @@ def _flag(dest: str) -> str:
 
 def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, Scenario | None, RunOptions]:
     """The side's settings: its config file with the flags laid over it, and its scenario."""
+    http_flag = getattr(args, "http", None)
+    backend = getattr(args, "backend", None) or ("browser" if http_flag is not None else None)
     cfg = load_side_config(args.config, role, extra_sections=("network",), rate_hz=args.rate_hz,
-                           scheme=args.scheme)
+                           scheme=args.scheme, backend=backend, feedback_gain=getattr(args, "feedback_gain", None))
     overlay = {key: getattr(args, dest) for dest, key in FLAG_KEYS.items()}
     names = {key: _flag(dest) for dest, key in FLAG_KEYS.items()}
     if args.burst_loss is not None:
@@ -112,8 +125,18 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
             check_output_path(path, flag)
     if args.foxglove_port is not None and not 0 < args.foxglove_port < 65536:
         raise ConfigError("command line", "--foxglove-port", f"must be 1..65535, got {args.foxglove_port}")
+    http = None
+    if http_flag is not None:
+        from .network import _hostport
+        http = _hostport(Section({}, "command line", overlay={"http": http_flag}, overlay_names={"http": "--http"}),
+                         "http", "")
+    elif cfg.backend == "browser":
+        http = cfg.browser.http
+    if http is not None and not is_loopback(http[0]) and net.key_file is None and not args.http_insecure:
+        raise StartError(f"refusing to serve the browser page on {http[0]} without the pair's key: give --key-file "
+                         "(or network.key_file; the page then needs the token the log prints), or --http-insecure")
     run = RunOptions(duration=args.duration, record=args.record, summary_json=args.summary_json,
-                     status_file=args.status_file, foxglove_port=args.foxglove_port)
+                     status_file=args.status_file, foxglove_port=args.foxglove_port, http=http)
     return cfg, net, scenario, run
 
 

@@ -56,6 +56,29 @@ class OpenHapticsSettings:
 
 
 @dataclass(frozen=True)
+class BrowserSettings:
+    """The ``browser`` backend: its page's address and the hand the page moves
+    (``common.hal.browser``); the plant is the simulated one (``device.simulated``)."""
+    http: tuple[str, int] = ("127.0.0.1", 18700)
+    stiffness: float = 200.0          # N/m, the hand's spring at the tip
+    damping: float = 5.0              # N*s/m
+    reach_m: float = 0.03             # the spring stretched this far at most: |F| <= stiffness * reach
+    max_speed: float = 0.5            # m/s, the goal's glide toward the pointer
+    jump_m: float = 0.25              # a pointer this far from the goal is a jump: the hand lets go
+
+
+@dataclass(frozen=True)
+class ClutchSettings:
+    """The master's clutch and feedback gain (``common.hal.clutch``)."""
+    feedback_gain: float = 1.0
+    reengage_s: float = 0.5
+    schedule: tuple[tuple[float, float], ...] = ()   # [start_s, duration_s] from the link's first coming up
+
+
+BACKEND_NAMES = ("simulated", "openhaptics", "browser")
+
+
+@dataclass(frozen=True)
 class SideConfig:
     role: str
     path: str
@@ -70,6 +93,8 @@ class SideConfig:
     backend: str = "simulated"
     simulated: SimDeviceSettings = field(default_factory=SimDeviceSettings)
     openhaptics: OpenHapticsSettings = field(default_factory=OpenHapticsSettings)
+    browser: BrowserSettings = field(default_factory=BrowserSettings)
+    clutch: ClutchSettings = field(default_factory=ClutchSettings)
     extra: dict = field(default_factory=dict)
 
 
@@ -118,16 +143,47 @@ def _read_scheme(ctl: Section, name: str | None) -> SchemeSettings:
     return SchemeSettings(name=name or chosen, tdpa=tdpa, wave=wave)
 
 
+def _read_clutch(ctl: Section) -> ClutchSettings:
+    gain = ctl.number("feedback_gain", 1.0, nonneg=True, maximum=1.0)
+    cl = ctl.section("clutch")
+    reengage = cl.number("reengage_s", 0.5, positive=True, maximum=10.0)
+    schedule = []
+    for i, item in enumerate(cl.raw_list("schedule", [])):
+        if (not isinstance(item, list) or len(item) != 2 or not all(isinstance(v, (int, float)) and
+                                                                   not isinstance(v, bool) for v in item)
+                or not (math.isfinite(item[0]) and math.isfinite(item[1]) and item[0] >= 0 and item[1] > 0)):
+            raise cl.error(f"schedule[{i}]", f"must be [start_s >= 0, duration_s > 0], got {item!r}")
+        schedule.append((float(item[0]), float(item[1])))
+    cl.done()
+    return ClutchSettings(feedback_gain=gain, reengage_s=reengage, schedule=tuple(schedule))
+
+
+def _read_browser(dev: Section) -> BrowserSettings:
+    from .network import _hostport
+    b, B = dev.section("browser"), BrowserSettings()
+    out = BrowserSettings(http=_hostport(b, "http", f"{B.http[0]}:{B.http[1]}"),
+                          stiffness=b.number("stiffness", B.stiffness, positive=True, maximum=2000.0),
+                          damping=b.number("damping", B.damping, nonneg=True, maximum=100.0),
+                          reach_m=b.number("reach_m", B.reach_m, positive=True, maximum=0.1),
+                          max_speed=b.number("max_speed", B.max_speed, positive=True, maximum=5.0),
+                          jump_m=b.number("jump_m", B.jump_m, positive=True, maximum=1.0))
+    b.done()
+    return out
+
+
 def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, ...] = ("network",),
-                     rate_hz: float | None = None, scheme: str | None = None) -> SideConfig:
+                     rate_hz: float | None = None, scheme: str | None = None, backend: str | None = None,
+                     feedback_gain: float | None = None) -> SideConfig:
     """Read a master or slave config.  ``extra_sections`` are handed back raw (daemon settings).
     ``rate_hz``: the command line's ``--rate-hz``, laid over the file's ``rate_hz``; ``scheme``:
-    ``--scheme``, laid over ``control.scheme``."""
+    ``--scheme``, laid over ``control.scheme``; ``backend``: ``--backend`` over
+    ``device.backend``; ``feedback_gain``: ``--feedback-gain`` over ``control.feedback_gain``."""
     if role not in ROLES:
         raise ValueError(role)
     top = Section(load_yaml(path), path, overlay={"rate_hz": rate_hz}, overlay_names={"rate_hz": "--rate-hz"})
     rate = top.number("rate_hz", 1600.0, minimum=10.0, maximum=20000.0)
-    ctl = top.section("control")
+    ctl = Section(top.section("control").data, path, "control", overlay={"feedback_gain": feedback_gain},
+                  overlay_names={"feedback_gain": "--feedback-gain"})
     kp = ctl.vector("kp", default=[400.0, 400.0, 400.0], positive=True)
     kd = ctl.vector("kd", default=[40.0, 40.0, 40.0], positive=True)
     gravity = "thresholded"
@@ -139,6 +195,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         thresholds = Thresholds.degrees(3, 7, 7)
     hold = ctl.vector("hold_damping", default=[0.01, 0.01, 0.005], nonneg=True, maximum=0.5)
     schemes = _read_scheme(ctl, scheme)
+    clutch = _read_clutch(ctl) if role == "master" else ClutchSettings()
     ctl.done()
     est = top.section("estimator")
     bw = est.number("bandwidth_hz", 20.0, positive=True)
@@ -147,7 +204,8 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         raise ConfigError(path, "estimator.bandwidth_hz", f"must be below half the rate ({rate / 2} Hz), got {bw}")
     model = _read_model(top.section("model"))
     dev = top.section("device")
-    backend = dev.string("backend", "simulated", choices=("simulated", "openhaptics"))
+    dev = Section(dev.data, path, dev.prefix, overlay={"backend": backend}, overlay_names={"backend": "--backend"})
+    backend = dev.string("backend", "simulated", choices=BACKEND_NAMES if role == "master" else BACKEND_NAMES[:2])
     sim = dev.section("simulated")
     sim_s = SimDeviceSettings(
         substeps=int(sim.number("substeps", 2, positive=True, integer=True, maximum=64)),
@@ -183,6 +241,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         **joint_map,
     )
     oh.done()
+    browser = _read_browser(dev)
     dev.done()
     limit = (oh_s if backend == "openhaptics" else sim_s).torque_limit
     _check_gains(path, model.build(), kp, kd, limit)
@@ -191,4 +250,4 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,
                       estimator_bandwidth_hz=bw, hold_damping=hold, gravity_compensation=gravity, scheme=schemes,
                       model=model, backend=backend,
-                      simulated=sim_s, openhaptics=oh_s, extra=extra)
+                      simulated=sim_s, openhaptics=oh_s, browser=browser, clutch=clutch, extra=extra)
