@@ -88,13 +88,13 @@ class ClutchLayer(Device):
             if self._held is None:  # the clutch goes in: the core keeps the pose it had
                 self._held = (q[0] - o[0], q[1] - o[1], q[2] - o[2])
                 self.clutch_presses += 1
-            core = self._held
+            core = h = self._held
+            # the way the device moves meanwhile goes into the offset (device = core + offset)
+            self.clutch_offset = (q[0] - h[0], q[1] - h[1], q[2] - h[2])
         else:
-            if self._held is not None:  # released: the way the device moved is added to the offset
-                h = self._held
-                self.clutch_offset = o = (q[0] - h[0], q[1] - h[1], q[2] - h[2])
+            if self._held is not None:  # released: the offset is kept, the feedback comes back from zero
                 self._held = None
-                self.feedback_gain = 0.0  # and the feedback comes back from zero
+                self.feedback_gain = 0.0
             core = (q[0] - o[0], q[1] - o[1], q[2] - o[2])
         self.clutched = 1 if pressed else 0
         self._last_core = core
