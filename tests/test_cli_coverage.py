@@ -94,6 +94,10 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
     if role == "master":
         cfg["control"]["threshold_deg"] = [3, 7, 7]
         cfg["control"]["gravity_compensation"] = "always"
+        cfg["control"]["feedback_gain"] = 0.9
+        cfg["control"]["clutch"] = {"reengage_s": 0.4, "schedule": [[0.5, 0.2]]}
+        cfg["device"]["browser"] = {"http": "127.0.0.1:18799", "stiffness": 180.0, "damping": 4.0, "reach_m": 0.03,
+                                    "max_speed": 0.4, "jump_m": 0.2}
     return cfg
 
 
@@ -180,6 +184,34 @@ def test_the_daemons_run_with_every_flag_and_every_key(files):
     header, rows = read_csv(tmp / "slave.csv")
     assert len(rows) > 1000 and any(r[header.index("link_ok")] == 1.0 for r in rows)
     assert ss["rx_accepted"] > 500 and ms["rx_accepted"] > 500
+
+
+def test_the_browser_master_flags(files, tmp_path):
+    """--backend, --http, --http-insecure, --feedback-gain as a user runs them (the page
+    itself in a real browser: tests/test_browser.py)."""
+    tmp, f = files
+    mport, sport, hport = free_udp_port(), free_udp_port(), free_tcp_port()
+    pair = ["--listen", f"127.0.0.1:{mport}", "--peer", f"127.0.0.1:{sport}", "--rt-priority", "0"]
+    r = run("teleop-master", ["--http", f"0.0.0.0:{hport}", *pair, "--duration", "1"], timeout=60)
+    assert r.returncode == 2 and "--http-insecure" in r.stderr.splitlines()[-1], r.stderr
+    r = run("teleop-master", ["--feedback-gain", "1.5", *pair, "--duration", "1"], timeout=60)
+    assert r.returncode == 2 and "--feedback-gain" in r.stderr.splitlines()[-1], r.stderr
+    s = popen("teleop-slave", ["--listen", f"127.0.0.1:{sport}", "--peer", f"127.0.0.1:{mport}", "--duration", "4",
+                               "--rt-priority", "0"], tmp_path / "slave.log")
+    r = run("teleop-master", ["--backend", "browser", "--http", f"0.0.0.0:{hport}", "--http-insecure",
+                              "--feedback-gain", "0.5", *pair, "--duration", "2.5",
+                              "--summary-json", str(tmp_path / "m.json"), "--status-file", str(tmp_path / "m.status"),
+                              "--record", str(tmp_path / "m.csv")], timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert s.wait(30) == 0
+    assert f"browser page at http://0.0.0.0:{hport}/" in r.stderr
+    summary = json.loads((tmp_path / "m.json").read_text())
+    assert summary["device"] == "browser" and summary["browser"]["pages"] == 0
+    status = json.loads((tmp_path / "m.status").read_text())
+    assert status["feedback_gain_set"] == 0.5 and status["clutch"] is False
+    header, rows = read_csv(tmp_path / "m.csv")
+    assert header[-6:] == ["clutch", "feedback_gain", "clutch_offset1", "clutch_offset2", "clutch_offset3", "link_ok"]
+    assert rows[-1][header.index("feedback_gain")] == 0.5
 
 
 def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path):

@@ -27,7 +27,7 @@ from .pages import Page, PageRules
 WEB_DIR = Path(__file__).resolve().parent / "web"
 URDF_PATH = Path(__file__).resolve().parents[2] / "config" / "urdf" / "phantom_omni.urdf"
 PUSH_HZ = 30.0
-HEARTBEAT_S = 1.0   # the driving page silent this long: the hand lets go
+HEARTBEAT_S = 1.5   # the driving page silent this long (it beats every 250 ms): the hand lets go
 MAX_MESSAGE = 1024  # bytes: anything larger closes the page's connection (websockets: 1009)
 STATIC = {"/": "index.html", "/index.html": "index.html", "/app.js": "app.js", "/style.css": "style.css",
           "/vendor/three.module.js": "vendor/three.module.js", "/vendor/three.core.js": "vendor/three.core.js"}
@@ -256,7 +256,7 @@ class BrowserServer:
                "offset": list(dev.clutch_offset), "pages": len(self.pages)}
         if hasattr(inner, "goal"):
             out.update(goal=list(inner.goal), tip=list(inner.hand.tip), force=list(inner.hand.force),
-                       let_go=inner.last_let_go)
+                       let_go=inner.last_let_go, let_go_count=sum(inner.let_go_reasons.values()))
         return {k: ([v if math.isfinite(v) else None for v in x] if isinstance(x, list) else
                     (x if not isinstance(x, float) or math.isfinite(x) else None)) for k, x in out.items()}
 

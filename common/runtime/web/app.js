@@ -161,7 +161,7 @@ function connect() {
     if (m.t === "hello") { hello = m; role = m.role; addObstacles(m.scene); }
     else if (m.t === "state") { state = m; role = m.role; }
     else if (m.t === "role") role = m.role;
-    else if (m.t === "refused") $("note").textContent = m.text;
+    else if (m.t === "refused") note(m.text);
   };
   ws.onclose = () => { $("role").textContent = "disconnected: retrying…"; setTimeout(connect, 1000); };
 }
@@ -284,7 +284,12 @@ function velocityInput(now) {
 
 // -- the view, every frame --------------------------------------------------------------------
 const deg = (v) => (v === null || v === undefined ? "-" : (v * 180 / Math.PI).toFixed(1));
-let lastSent = 0;
+let lastSent = 0, seenLetGo = null, noteTimer = null;
+function note(text) {
+  $("note").textContent = text;
+  clearTimeout(noteTimer);
+  noteTimer = setTimeout(() => { $("note").textContent = ""; }, 4000);
+}
 function hud() {
   if (!state) return;
   $("role").textContent = role === "driver" ? "this page drives the master" : "watching (another page drives)";
@@ -301,7 +306,10 @@ function hud() {
   $("pull").textContent = state.force ? state.force.map((f) => f.toFixed(2)).join("  ") : "(not driven here)";
   $("qm").textContent = state.qm.map(deg).join("  ");
   $("qs").textContent = state.qs ? state.qs.map(deg).join("  ") : "-";
-  if (state.let_go && !$("note").textContent) $("note").textContent = `the hand let go: ${state.let_go}`;
+  if (state.let_go_count !== undefined && state.let_go_count !== seenLetGo) { // a new let-go: said for 4 s
+    if (seenLetGo !== null) note(`the hand let go: ${state.let_go}`);
+    seenLetGo = state.let_go_count;
+  }
 }
 function frame(now) {
   requestAnimationFrame(frame);
