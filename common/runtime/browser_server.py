@@ -156,7 +156,8 @@ class BrowserServer:
         if set_clutch is not None:
             set_clutch(False)
         self.driver = self.pages[0] if self.pages else None
-        if self.driver is not None:
+        if self.driver is not None:  # (its silence counted from now: it was watching)
+            self.driver.last_heard, self.driver.silent = time.monotonic(), False
             asyncio.ensure_future(self._send(self.driver, {"t": "role", "role": "driver"}))
 
     def _let_go(self, reason: str) -> None:
