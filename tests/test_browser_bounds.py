@@ -194,3 +194,52 @@ def test_the_clutch_layer_holds_the_core_keeps_the_offset_and_ramps_the_gain():
         dev.set_feedback_gain(float("nan"))
     with pytest.raises(ValueError):
         dev.set_feedback_gain(1.5)
+
+
+def test_the_openhaptics_stylus_button_is_the_clutch():
+    """HD_CURRENT_BUTTONS, read by the C servo callback in each frame, through the fake libHD."""
+    import fakehd
+    from common.hal.clutch import with_clutch
+    from common.hal.openhaptics import OpenHapticsOmni
+    path = fakehd.build()
+    if path is None:
+        pytest.skip("needs a C compiler (gcc) to build the fake libHD")
+    fake = fakehd.Fake(path)
+    fake.reset()
+    fake.lib.fakehd_set_buttons.argtypes = [__import__("ctypes").c_int]
+    dev = with_clutch(OpenHapticsOmni(library=path, calibration_timeout_s=5.0, clutch_button=1))
+    try:
+        dev.configure()
+        dev.activate()
+
+        def run(seconds):
+            qs, clutched, end = [], [], time.monotonic() + seconds
+            while time.monotonic() < end:
+                now = time.monotonic()
+                qs.append(dev.read(now).q)
+                clutched.append(dev.clutched)
+                dev.write((0.0, 0.0, 0.0), now)
+                time.sleep(0.0006)
+            return qs, clutched
+
+        _, c = run(0.2)
+        assert not any(c)
+        fake.lib.fakehd_set_buttons(2)  # the other button: not the clutch
+        _, c = run(0.2)
+        assert not any(c)
+        fake.lib.fakehd_set_buttons(1)
+        qs, c = run(0.5)
+        k = c.index(1)
+        assert k < 100 and all(c[k:])  # pressed within a few servo frames, held while pressed
+        assert len(set(qs[k:])) == 1   # the core sees the pose held
+        assert max(abs(v) for v in dev.clutch_offset) > 0.01  # while the unpowered arm moved (it falls)
+        fake.lib.fakehd_set_buttons(0)
+        _, c = run(0.2)
+        assert c[-1] == 0 and dev.clutch_presses == 1
+    finally:
+        for step in (dev.deactivate, dev.shutdown):
+            try:
+                step()
+            except Exception:
+                pass
+        fake.reset()

@@ -83,7 +83,7 @@ def side_config(role: str, tmp: Path, key_file: Path) -> dict:
                                    "torque_limit": [0.3, 0.3, 0.3],
                                    "joint_map": {"sign": [1, 1, 1], "offset_deg": [0, 0, 0], "elbow": "absolute"},
                                    "watchdog_ms": 20, "ramp_ms": 20, "recover_ms": 100,
-                                   "calibration_timeout_s": 5, "servo_rt_priority": 60}},
+                                   "calibration_timeout_s": 5, "servo_rt_priority": 60, "clutch_button": 1}},
         "network": {"listen": "127.0.0.1:1", "peer": "127.0.0.1:2", "delay_ms": 5, "jitter_ms": 0, "loss": 0,
                     "burst_enter": 0.0, "burst_exit": 1.0, "duplicate": 0, "reorder": False,
                     "outages": [[1.5, 0.01]], "seed": 1, "link_timeout_ms": 150, "max_age_ms": 0,

@@ -5,7 +5,8 @@
  * must take the GIL on every tick, so the servo waited for whatever Python was doing
  * (callbacks measured up to 12-17 ms, 3 % of ticks lost, 125 Hz with a busy main
  * thread).  This callback never touches Python: it runs one balanced frame per tick
- * (hdBeginFrame, read HD_CURRENT_JOINT_ANGLES, write HD_CURRENT_JOINT_TORQUE, hdEndFrame),
+ * (hdBeginFrame, read HD_CURRENT_JOINT_ANGLES and HD_CURRENT_BUTTONS, write HD_CURRENT_JOINT_TORQUE,
+ * hdEndFrame),
  * and exchanges with the control loop through two seqlocks (latest command, latest
  * reading), each with a CLOCK_MONOTONIC timestamp (the clock of Python's time.monotonic).
  *
@@ -60,6 +61,7 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 #define HD_TIMER_ERROR 0x0304
 #define HD_INVALID_PRIORITY 0x0500
 #define HD_SCHEDULER_FULL 0x0501
+#define HD_CURRENT_BUTTONS 0x2000
 #define HD_CURRENT_JOINT_ANGLES 0x2100
 #define HD_CURRENT_JOINT_TORQUE 0x2703
 #define HD_FORCE_OUTPUT 0x4000
@@ -73,6 +75,7 @@ typedef struct { HDerror errorCode; int internalErrorCode; HHD hHD; } HDErrorInf
 typedef void (*hd_handle_fn)(HHD);
 typedef void (*hd_enum_fn)(HDenum);
 typedef void (*hd_doublev_fn)(HDenum, double *);
+typedef void (*hd_integerv_fn)(HDenum, int *);
 typedef void (*hd_const_doublev_fn)(HDenum, const double *);
 typedef HDErrorInfo (*hd_error_fn)(void);
 typedef HDenum (*hd_check_fn)(void);
@@ -80,6 +83,7 @@ typedef HDenum (*hd_check_fn)(void);
 static struct {
     hd_handle_fn begin, end;
     hd_doublev_fn get_doublev;
+    hd_integerv_fn get_integerv;     /* NULL where the library has no hdGetIntegerv: no buttons */
     hd_const_doublev_fn set_doublev;
     hd_error_fn get_error;
     hd_enum_fn enable, disable, update_calibration;
@@ -119,6 +123,7 @@ static atomic_uint last_error_code, fatal_code;
 static atomic_int last_error_internal, fatal_internal;
 static atomic_int force_request;          /* -1 none, 0 disable, 1 enable: Python -> servo */
 static atomic_int force_output;           /* what the servo thread last asked libHD for */
+static atomic_int current_buttons;        /* HD_CURRENT_BUTTONS of the last frame (the clutch) */
 static atomic_uint calibration_status;    /* written by the servo callback on request */
 static atomic_int calibration_request;    /* Python -> servo: check (and update) at the next tick */
 static int64_t last_force_error_ns = INT64_MIN / 2;
@@ -213,6 +218,11 @@ static HDCallbackCode servo_callback(void *unused) {
     hd.begin(hd.handle);
     drain_errors(t0);   /* the frame is open even when begin reported an error */
     hd.get_doublev(HD_CURRENT_JOINT_ANGLES, ang);
+    if (hd.get_integerv) {  /* the stylus buttons, in the same frame as the angles */
+        int b = 0;
+        hd.get_integerv(HD_CURRENT_BUTTONS, &b);
+        atomic_store(&current_buttons, b);
+    }
     /* calibration, as the vendor's Calibration example does it from the servo thread:
        checked inside a frame, updated after it when libHD says it needs an update */
     int calib = atomic_load(&calibration_request);
@@ -286,6 +296,7 @@ static void reset_state(void) {
     atomic_store(&last_error_code, 0); atomic_store(&fatal_code, 0);
     atomic_store(&last_error_internal, 0); atomic_store(&fatal_internal, 0);
     atomic_store(&force_request, -1); atomic_store(&force_output, 0);
+    atomic_store(&current_buttons, 0);
     atomic_store(&calibration_status, 0);
     atomic_store(&calibration_request, 0);
     last_force_error_ns = INT64_MIN / 2;
@@ -301,13 +312,15 @@ static void reset_state(void) {
 
 static PyObject *py_bind(PyObject *self, PyObject *args, PyObject *kw) {
     static char *names[] = {"begin", "end", "get_doublev", "set_doublev", "get_error", "enable",
-                            "disable", "check_calibration", "update_calibration", "handle", NULL};
-    PyObject *o[9];
+                            "disable", "check_calibration", "update_calibration", "handle", "get_integerv", NULL};
+    PyObject *o[9], *integerv = Py_None;
     unsigned int handle;
     (void)self;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOOOOI", names, &o[0], &o[1], &o[2], &o[3],
-                                     &o[4], &o[5], &o[6], &o[7], &o[8], &handle))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOOOOOOOI|O", names, &o[0], &o[1], &o[2], &o[3],
+                                     &o[4], &o[5], &o[6], &o[7], &o[8], &handle, &integerv))
         return NULL;
+    void *geti = NULL;
+    if (integerv != Py_None && !addr(integerv, &geti)) return NULL;
     void *p[9];
     for (int j = 0; j < 9; j++)
         if (!addr(o[j], &p[j])) return NULL;
@@ -315,6 +328,7 @@ static PyObject *py_bind(PyObject *self, PyObject *args, PyObject *kw) {
     hd.get_doublev = (hd_doublev_fn)p[2]; hd.set_doublev = (hd_const_doublev_fn)p[3];
     hd.get_error = (hd_error_fn)p[4]; hd.enable = (hd_enum_fn)p[5]; hd.disable = (hd_enum_fn)p[6];
     hd.check_calibration = (hd_check_fn)p[7]; hd.update_calibration = (hd_enum_fn)p[8];
+    hd.get_integerv = (hd_integerv_fn)geti;
     hd.handle = handle;
     hd.bound = 1;
     reset_state();
@@ -452,6 +466,11 @@ static PyObject *py_health(PyObject *self, PyObject *unused) {
     return Py_BuildValue("(IK)", atomic_load(&fatal_code), n);
 }
 
+static PyObject *py_buttons(PyObject *self, PyObject *unused) {
+    (void)self; (void)unused;
+    return PyLong_FromLong(atomic_load(&current_buttons));
+}
+
 static PyObject *py_now(PyObject *self, PyObject *unused) {
     (void)self; (void)unused;
     return PyFloat_FromDouble((double)now_ns() * 1e-9);
@@ -473,6 +492,7 @@ static PyMethodDef methods[] = {
      "ask the servo thread to hdEnable/hdDisable(HD_FORCE_OUTPUT) before its next frame"},
     {"stats", py_stats, METH_NOARGS, "counters of the servo thread"},
     {"health", py_health, METH_NOARGS, "(fatal code, force errors so far)"},
+    {"buttons", py_buttons, METH_NOARGS, "HD_CURRENT_BUTTONS of the last servo frame (0 without hdGetIntegerv)"},
     {"now", py_now, METH_NOARGS, "CLOCK_MONOTONIC, s (the clock of the timestamps)"},
     {NULL, NULL, 0, NULL},
 };

@@ -102,7 +102,7 @@ class OpenHapticsOmni(Device):
                  torque_limit: Sequence[float] = (0.35, 0.35, 0.35), joint_map: JointMap | None = None,
                  watchdog_ms: float = 20.0, ramp_ms: float = 20.0, recover_ms: float = 100.0,
                  calibration_timeout_s: float = 30.0, servo_rt_priority: int = 60,
-                 log: logging.Logger | None = None) -> None:
+                 log: logging.Logger | None = None, clutch_button: int = 1) -> None:
         super().__init__(tuple(torque_limit))  # type: ignore[arg-type]
         self.servo = _servo_module()
         self.hd = HDLibrary(library)
@@ -111,6 +111,10 @@ class OpenHapticsOmni(Device):
         self.watchdog_s, self.ramp_s, self.recover_s = watchdog_ms / 1000.0, ramp_ms / 1000.0, recover_ms / 1000.0
         self.calibration_timeout_s = calibration_timeout_s
         self.servo_rt_priority = servo_rt_priority
+        if clutch_button not in (0, 1, 2, 3, 4):
+            raise DeviceError(f"clutch_button must be 0 (none) or 1..4, got {clutch_button!r}")
+        # HD_DEVICE_BUTTON_n is bit n-1 of HD_CURRENT_BUTTONS (hdDefines.h); the servo reads it each frame
+        self.clutch_mask = (1 << (clutch_button - 1)) if clutch_button else 0
         self.log = log or logging.getLogger("teleop.device.openhaptics")
         self.handle: int | None = None
         self._sched: int | None = None
@@ -147,7 +151,8 @@ class OpenHapticsOmni(Device):
                    get_doublev=hd.address("hdGetDoublev"), set_doublev=hd.address("hdSetDoublev"),
                    get_error=hd.address("hdGetError"), enable=hd.address("hdEnable"),
                    disable=hd.address("hdDisable"), check_calibration=hd.address("hdCheckCalibration"),
-                   update_calibration=hd.address("hdUpdateCalibration"), handle=self.handle)
+                   update_calibration=hd.address("hdUpdateCalibration"), handle=self.handle,
+                   get_integerv=hd.address("hdGetIntegerv") if hd.hdGetIntegerv is not None else None)
         lim = self.joint_map.device_limits(self.torque_limit)
         servo.configure(timeout_s=self.watchdog_s, ramp_s=self.ramp_s, recover_s=self.recover_s,
                         limit_mnm=tuple(v * NM_TO_MNM for v in lim), calibration_style=self.calibration_style,
@@ -257,6 +262,10 @@ class OpenHapticsOmni(Device):
         if self.state is Lifecycle.FAULT:
             return JointReading(t, q, Status.FAULT)
         return JointReading(t, q, Status.OK if self.state is Lifecycle.ACTIVE else Status.NOT_ACTIVE)
+
+    def button_pressed(self) -> bool:
+        """The stylus's clutch button (``clutch_button``) as the servo's last frame read it."""
+        return self.clutch_mask != 0 and self.handle is not None and bool(self.servo.buttons() & self.clutch_mask)
 
     def _watch(self, now: float, t_reading: float) -> None:
         code, seen = self.servo.health()

@@ -63,7 +63,8 @@ def _backend_device(cfg: SideConfig, scenario: Scenario | None, t0: float) -> De
                            torque_limit=oh.torque_limit,
                            joint_map=JointMap(oh.joint_sign, oh.joint_offset, oh.elbow),
                            watchdog_ms=oh.watchdog_ms, ramp_ms=oh.ramp_ms, recover_ms=oh.recover_ms,
-                           calibration_timeout_s=oh.calibration_timeout_s, servo_rt_priority=oh.servo_rt_priority)
+                           calibration_timeout_s=oh.calibration_timeout_s, servo_rt_priority=oh.servo_rt_priority,
+                           clutch_button=oh.clutch_button if cfg.role == "master" else 0)
     plant = cfg.model.build(me.k_scale if me is not None else None)
     if cfg.role == "master":
         if scenario is None:

@@ -53,6 +53,7 @@ class OpenHapticsSettings:
     recover_ms: float = 100.0         # torque back from zero over this after a device error
     calibration_timeout_s: float = 30.0
     servo_rt_priority: int = 60       # SCHED_FIFO for libHD's servo thread where it runs at ordinary priority
+    clutch_button: int = 1            # the master's clutch: HD_DEVICE_BUTTON_n of HD_CURRENT_BUTTONS (0: none)
 
 
 @dataclass(frozen=True)
@@ -238,6 +239,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
                                         maximum=3600.0),
         servo_rt_priority=int(oh.number("servo_rt_priority", OH.servo_rt_priority, nonneg=True, maximum=99,
                                         integer=True)),
+        clutch_button=int(oh.number("clutch_button", OH.clutch_button, nonneg=True, maximum=4, integer=True)),
         **joint_map,
     )
     oh.done()

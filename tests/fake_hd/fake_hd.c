@@ -15,6 +15,8 @@
  * - setting the current torque outside a frame is HD_FRAME_ERROR; reading outside a frame
  *   is allowed (it returns the last frame's values);
  * - hdEnable/hdDisable(HD_FORCE_OUTPUT) take effect at the next outermost frame;
+ * - HD_CURRENT_BUTTONS (hdGetIntegerv, one HDint, bit i = HD_DEVICE_BUTTON_(i+1)) is sampled
+ *   at the outermost begin with the joint angles (a frame sees one consistent state);
  * - device errors (HD_WARM_MOTORS, HD_EXCEEDED_MAX_*, HD_FORCE_ERROR) are reported and the
  *   servo loop keeps running (examples/HD/console/ErrorHandling); communication errors
  *   are fatal: from then on every frame reports HD_COMM_ERROR and no torque is applied;
@@ -36,6 +38,8 @@
  *   FAKEHD_CALIBRATION=manual:N | update:N | ok   (default ok)
  *   FAKEHD_INJECT=CODE@TICK[xCOUNT],...  push CODE at the begin of COUNT ticks from TICK
  *   FAKEHD_Q0=a,b,c                     initial joint angles (rad)
+ *   FAKEHD_BUTTONS=MASK@FROM:FOR        the stylus buttons (HD_CURRENT_BUTTONS; HD_DEVICE_BUTTON_1 = 1,
+ *                                       _2 = 2) held from scheduler tick FROM (1 ms each) for FOR ticks
  *   FAKEHD_REPORT=path                  JSON counters written at hdDisableDevice and exit
  * and from tests through the fakehd_* functions at the end.
  */
@@ -78,6 +82,7 @@ typedef HDCallbackCode (*HDSchedulerCallback)(void *);
 #define HD_ILLEGAL_END 0x0401
 #define HD_FRAME_ERROR 0x0402
 #define HD_SCHEDULER_FULL 0x0501
+#define HD_CURRENT_BUTTONS 0x2000
 #define HD_CURRENT_JOINT_ANGLES 0x2100
 #define HD_DEVICE_MODEL_TYPE 0x2501
 #define HD_DEVICE_DRIVER_VERSION 0x2502
@@ -116,6 +121,9 @@ static long ticks, frames, torque_frames, violations, torque_while_disabled, wat
 static long max_cb_ns, slow_cbs;
 static long frames_with_error;
 static double q[3] = {0.0, 0.35, 0.75}, qd[3], q_frame[3];
+static HDint buttons, buttons_frame;   /* HD_CURRENT_BUTTONS: now, and as the frame sampled it */
+static HDint env_buttons;              /* FAKEHD_BUTTONS: this mask ... */
+static long env_buttons_from, env_buttons_to = -1;   /* ... held over these scheduler ticks (ms) */
 static double torque_set[3], torque_applied[3];
 static int64_t last_commit_ns;
 static long watchdog_ms = 50;
@@ -304,6 +312,13 @@ static void parse_env(void) {
         }
     }
     if ((s = getenv("FAKEHD_Q0"))) sscanf(s, "%lf,%lf,%lf", &q[0], &q[1], &q[2]);
+    if ((s = getenv("FAKEHD_BUTTONS"))) {
+        long from = 0, dur = 0;
+        if (sscanf(s, "%i@%ld:%ld", &env_buttons, &from, &dur) == 3) {
+            env_buttons_from = from;
+            env_buttons_to = from + dur;
+        }
+    }
     if ((s = getenv("FAKEHD_WATCHDOG_MS"))) watchdog_ms = atol(s);
     if ((s = getenv("FAKEHD_REPORT"))) snprintf(report_path, sizeof report_path, "%s", s);
 }
@@ -349,6 +364,7 @@ void hdBeginFrame(HHD h) {
     if (check_device(h, "hdBeginFrame")) {
         if (frame_depth++ == 0) {
             memcpy(q_frame, q, sizeof q);
+            buttons_frame = buttons | (ticks >= env_buttons_from && ticks < env_buttons_to ? env_buttons : 0);
             force_enabled = force_pending;
             torque_set_in_frame = 0;
             int err = 0;
@@ -458,6 +474,7 @@ void hdGetIntegerv(HDenum what, HDint *out) {
     if (failing("hdGetIntegerv")) {
     } else if (check_device(1, "hdGetIntegerv")) {
         if (what == HD_CALIBRATION_STYLE) out[0] = HD_CALIBRATION_INKWELL;
+        else if (what == HD_CURRENT_BUTTONS) out[0] = buttons_frame;  /* outside a frame: the last frame's */
         else push_error(HD_INVALID_ENUM, 0);
     }
     pthread_mutex_unlock(&mu);
@@ -585,6 +602,8 @@ void fakehd_reset(void) {
     n_stack = n_cbs = n_inj = 0;
     init_error = 0; calibration = calib_initial = HD_CALIBRATION_OK; calib_ticks = 0;
     q[0] = 0.0; q[1] = 0.35; q[2] = 0.75; qd[0] = qd[1] = qd[2] = 0;
+    buttons = buttons_frame = env_buttons = 0;
+    env_buttons_from = 0; env_buttons_to = -1;
     memset(torque_set, 0, sizeof torque_set);
     memset(torque_applied, 0, sizeof torque_applied);
     last_commit_ns = 0;
@@ -616,6 +635,9 @@ void fakehd_push_error(unsigned code, int internal) {
 }
 void fakehd_hold_angles(double a, double b, double c) {  /* pins the arm (a person holding it) */
     pthread_mutex_lock(&mu); q[0] = a; q[1] = b; q[2] = c; qd[0] = qd[1] = qd[2] = 0; pthread_mutex_unlock(&mu);
+}
+void fakehd_set_buttons(int mask) {  /* a person pressing (mask) or releasing (0) the stylus buttons */
+    pthread_mutex_lock(&mu); buttons = mask; pthread_mutex_unlock(&mu);
 }
 void fakehd_set_watchdog_ms(long ms) { pthread_mutex_lock(&mu); watchdog_ms = ms; pthread_mutex_unlock(&mu); }
 void fakehd_torque(double *set, double *applied) {
