@@ -65,7 +65,11 @@ class Pair:
         mport, sport = free_udp_port(), free_udp_port()
         self.port = free_tcp_port()
         self.url = f"http://127.0.0.1:{self.port}/"
-        common = ("--delay-ms", str(DELAY_MS), "--rt-priority", "0")
+        # the watchdog and the age check wide: these tests are about the page, and a machine shared
+        # with other work may hold a daemon for longer than the default 25 ms (the link's own
+        # faults are tests/test_faults.py's)
+        common = ("--delay-ms", str(DELAY_MS), "--rt-priority", "0", "--link-timeout-ms", "300",
+                  "--max-age-ms", "1000")
         self.slave = start("slave", out, mport, sport, *common)
         self.master = start("master", out, mport, sport, "--config", "config/master.yaml",
                             "--http", f"127.0.0.1:{self.port}", "--status-file", str(out / "master.status"),
@@ -85,6 +89,11 @@ class Pair:
         m, s = (read_csv(self.out / f"{r}.csv") for r in ("master", "slave"))
         return ({n: [r[i] for r in m[1]] for i, n in enumerate(m[0])},
                 {n: [r[i] for r in s[1]] for i, n in enumerate(s[0])})
+
+    def logs(self) -> str:
+        """What the daemons said beyond their status lines (for a failing assertion)."""
+        return "\n".join(f"--- {r}:\n" + "\n".join(line for line in (self.out / f"{r}.log").read_text().splitlines()
+                                                   if " INFO rate " not in line)[-3000:] for r in ("master", "slave"))
 
     def kill(self) -> None:
         for p in (self.master, self.slave):
@@ -112,7 +121,7 @@ def open_page(browser, url):
     page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
     page.goto(url)
     page.wait_for_function("document.getElementById('link').textContent === 'up'", timeout=20000)
-    page.wait_for_function("document.getElementById('role').textContent.includes('drives')", timeout=5000)
+    page.wait_for_function("document.getElementById('role').textContent.includes('drives')", timeout=15000)
     return page, problems
 
 
@@ -157,11 +166,11 @@ def test_the_page_loads_and_a_drag_moves_the_master_and_the_slave_follows_after_
     moved = [abs(a - b) for a, b in zip(at(m, "q_m", t_end + 1.0), q0)]
     assert max(moved) >= 0.1, f"the drag moved the master by {moved} rad"
     qm, qs = at(m, "q_m", t_end + 1.0), at(s, "q_s", t_end + 1.0)
-    assert max(abs(a - b) for a, b in zip(qm, qs)) < 0.05, (qm, qs)
+    assert max(abs(a - b) for a, b in zip(qm, qs)) < 0.05, (qm, qs, p.logs())
     # the slave moves after the master, by the injected delay (master -> slave) or more
     tm = first_departure(m, "q_m", t_start, q0, 0.02)
     ts = first_departure(s, "q_s", t_start, at(s, "q_s", t_start), 0.02)
-    assert DELAY_MS / 1000.0 <= ts - tm < DELAY_MS / 1000.0 + 0.3, (tm, ts)
+    assert DELAY_MS / 1000.0 <= ts - tm < DELAY_MS / 1000.0 + 0.3, (tm, ts, p.logs())
     assert (tmp_path / "browser.png").stat().st_size > 10000
 
 
@@ -171,13 +180,13 @@ def test_the_clutch_keeps_the_offset_and_the_slave_never_jumps(browser, pair):
     drag(page, 120)
     page.wait_for_timeout(1200)
     page.keyboard.down("Space")  # the clutch in: the slave holds, the master moves freely
-    page.wait_for_function("document.getElementById('clutch').textContent.startsWith('CLUTCHED')", timeout=5000)
+    page.wait_for_function("document.getElementById('clutch').textContent.startsWith('CLUTCHED')", timeout=15000)
     t_in = time.monotonic()
     drag(page, -220)
     page.wait_for_timeout(1200)
     t_out = time.monotonic()
     page.keyboard.up("Space")  # released: the offset is kept
-    page.wait_for_function("document.getElementById('clutch').textContent === 'engaged'", timeout=5000)
+    page.wait_for_function("document.getElementById('clutch').textContent === 'engaged'", timeout=15000)
     page.wait_for_timeout(1500)
     t_after = time.monotonic()
     page.close()
@@ -219,7 +228,7 @@ def test_several_tabs_one_drives_the_others_watch_and_a_closed_driver_lets_go(br
     drag(driver, 150)
     driver.wait_for_timeout(300)
     driver.close()  # mid-motion: the hand lets go, the master and the slave hold
-    watcher.wait_for_function("document.getElementById('role').textContent.includes('drives')", timeout=5000)
+    watcher.wait_for_function("document.getElementById('role').textContent.includes('drives')", timeout=15000)
     t_closed = time.monotonic()
     watcher.wait_for_timeout(1500)
     watcher.close()

@@ -47,6 +47,7 @@ function resize() {
   camera.aspect = w / Math.max(1, h);
   camera.updateProjectionMatrix();
   if (renderer) renderer.setSize(w, h, false);
+  dirty = true;
 }
 window.addEventListener("resize", resize);
 
@@ -132,10 +133,11 @@ function setTorque(arm, tau) {
 }
 
 // the hand's goal, the tip, and the spring between them (master's base frame + BASE.master)
-const goalMark = new THREE.Mesh(new THREE.SphereGeometry(0.011, 20, 14),
-  new THREE.MeshBasicMaterial({ color: 0x5fdc6f, wireframe: true }));
+const goalMark = new THREE.Mesh(new THREE.SphereGeometry(0.015, 16, 10),
+  new THREE.MeshBasicMaterial({ color: 0x5fdc6f, wireframe: true, depthTest: false, transparent: true }));
 const springGeo = new THREE.BufferGeometry().setFromPoints([new THREE.Vector3(), new THREE.Vector3()]);
-const spring = new THREE.Line(springGeo, new THREE.LineBasicMaterial({ color: 0x5fdc6f }));
+const spring = new THREE.Line(springGeo, new THREE.LineBasicMaterial({ color: 0x5fdc6f, depthTest: false, transparent: true }));
+goalMark.renderOrder = spring.renderOrder = 10; // drawn over the arm: the goal is often inside the tip
 scene.add(goalMark, spring);
 goalMark.visible = spring.visible = false;
 
@@ -152,6 +154,7 @@ function addObstacles(entities) {
 
 // -- the link to the master ----------------------------------------------------------------
 let ws = null, hello = null, state = null, arms = {}, role = "watcher";
+let dirty = true; // drawn only when something changed: a software renderer (headless, no GPU) has no frames to spare
 function send(msg) { if (ws && ws.readyState === 1) ws.send(JSON.stringify(msg)); }
 function connect() {
   const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws${token ? "?token=" + token : ""}`;
@@ -159,7 +162,7 @@ function connect() {
   ws.onmessage = (ev) => {
     const m = JSON.parse(ev.data);
     if (m.t === "hello") { hello = m; role = m.role; addObstacles(m.scene); }
-    else if (m.t === "state") { state = m; role = m.role; }
+    else if (m.t === "state") { state = m; role = m.role; dirty = true; }
     else if (m.t === "role") role = m.role;
     else if (m.t === "refused") note(m.text);
   };
@@ -199,6 +202,7 @@ canvas.addEventListener("pointermove", (ev) => {
     orbit.pitch = Math.max(-0.2, Math.min(1.4, orbit.pitch + (ev.clientY - orbiting.y) * 0.006));
     orbiting = { x: ev.clientX, y: ev.clientY };
     placeCamera();
+    dirty = true;
     return;
   }
   if (!drag) return;
@@ -314,6 +318,8 @@ function hud() {
 function frame(now) {
   requestAnimationFrame(frame);
   if (role === "driver") { flushDrag(); velocityInput(now); }
+  if (!dirty) return;
+  dirty = false;
   if (state) {
     setPose(arms.master, state.qm);
     setPose(arms.slave, state.qs);
