@@ -212,7 +212,8 @@ class BrowserServer:
             try:
                 now = time.monotonic()
                 d = self.driver
-                if d is not None and now - d.last_heard > HEARTBEAT_S and not d.silent:
+                # (from its first command on: a page still compiling its shaders has moved nothing)
+                if d is not None and d.heard and now - d.last_heard > HEARTBEAT_S and not d.silent:
                     d.silent = True  # a frozen or hidden tab: the hand lets go, once
                     self._let_go("page silent")
                 if not self.pages:

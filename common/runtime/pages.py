@@ -61,6 +61,7 @@ class Page:
         self.tokens = rules.burst
         self.t_tokens = now
         self.last_heard = now
+        self.heard = False  # no command yet
         self.silent = False
         self.anchor: tuple[float, float, float] | None = None
         self._next_tell = 0.0
@@ -80,6 +81,7 @@ class Page:
             return "rate_limited", "too many commands"
         self.tokens -= 1.0
         self.last_heard = now
+        self.heard = True
         self.silent = False
         try:
             msg = json.loads(raw, parse_constant=lambda c: math.nan)

@@ -26,8 +26,8 @@ try {
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1d2026);
 const camera = new THREE.PerspectiveCamera(38, 1, 0.01, 10);
-const target = new THREE.Vector3(0, 0.06, -0.08);
-const orbit = { yaw: 0.0, pitch: 0.38, dist: 0.78 };
+const target = new THREE.Vector3(-0.04, 0.13, -0.08); // the arms below and right of the panel
+const orbit = { yaw: 0.0, pitch: 0.38, dist: 0.8 };
 scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 2.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(0.5, 1.0, 0.8);
