@@ -96,6 +96,7 @@ bench: $(STAMP)
 	$(PY) bench/loop_timing.py --record
 	$(PY) bench/loop_timing.py --record --rate 4000
 	$(PY) bench/tick_cost.py
+	$(PY) bench/browser_tick.py
 	$(PY) bench/max_rate.py --rates 1600,3200,4000,5000,6400
 	$(PY) bench/memory.py
 	$(PY) bench/interruptions.py

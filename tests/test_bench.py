@@ -23,6 +23,7 @@ RUNS = [
     ("loop_timing.py", ["--record", "--rate", "4000", "--seconds", "1", "--rt-priority", "0"], ["bare", "daemons"]),
     ("max_rate.py", ["--rates", "1600,3200", "--seconds", "1"], ["highest_rate_held_hz", "runs"]),
     ("tick_cost.py", [], ["parts"]),
+    ("browser_tick.py", [], ["master_tick", "page_state"]),
     ("memory.py", ["--seconds", "2"], ["daemons"]),
     ("virtual_speed.py", ["1"], ["delay_0ms", "delay_500ms"]),
     ("timer_floor.py", ["--mode", "sleep", "--seconds", "1"], ["missed_pct", "abs_period_error_us"]),
