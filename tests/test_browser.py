@@ -240,3 +240,51 @@ def test_several_tabs_one_drives_the_others_watch_and_a_closed_driver_lets_go(br
     summary = json.loads((p.out / "master.json").read_text())
     assert summary["device_diagnostics"]["let_go"].get("tab closed", 0) >= 1
     assert summary["browser"]["pages"] == 2
+
+
+GAMEPAD = """
+// A gamepad for the page's Gamepad API code: none is plugged into this machine, so the
+// page's navigator.getGamepads answers with one whose stick and button the test sets.
+window.__pad = { axes: [0, 0, 0, 0], buttons: Array.from({ length: 16 }, () => ({ pressed: false, value: 0 })),
+                 connected: true, id: "test pad", index: 0, mapping: "standard" };
+navigator.getGamepads = () => [window.__pad];
+"""
+
+
+def test_keys_wheel_gain_and_gamepad_drive_the_master(browser, pair):
+    p = pair()
+    page, problems = open_page(browser, p.url)
+    page.add_init_script(GAMEPAD)
+    page.reload()
+    page.wait_for_function("document.getElementById('link').textContent === 'up'", timeout=20000)
+    t0 = time.monotonic()
+    page.keyboard.down("ArrowRight")  # 0.1 m/s of the goal while held
+    page.wait_for_timeout(800)
+    page.keyboard.up("ArrowRight")
+    page.wait_for_timeout(1000)
+    t_keys = time.monotonic()
+    for _ in range(5):  # the gain down by 0.1 a press
+        page.keyboard.press("-")
+    page.wait_for_function("document.getElementById('gainv').textContent.includes('set 0.50')", timeout=15000)
+    page.mouse.move(640, 360)
+    for _ in range(6):  # the wheel: depth
+        page.mouse.wheel(0, -100)
+    page.wait_for_timeout(1000)
+    t_wheel = time.monotonic()
+    page.evaluate("window.__pad.axes[1] = -1")  # the stick up: the goal up
+    page.wait_for_timeout(600)
+    page.evaluate("window.__pad.axes[1] = 0; window.__pad.buttons[0].pressed = true")  # A: the clutch
+    page.wait_for_function("document.getElementById('clutch').textContent.startsWith('CLUTCHED')", timeout=15000)
+    page.evaluate("window.__pad.buttons[0].pressed = false")
+    page.wait_for_function("document.getElementById('clutch').textContent === 'engaged'", timeout=15000)
+    page.wait_for_timeout(800)
+    t_pad = time.monotonic()
+    page.close()
+    m, s = p.stop()
+    assert not problems, problems
+    dist = lambda a, b: max(abs(x - y) for x, y in zip(at(m, "q_m", a), at(m, "q_m", b)))
+    assert dist(t0, t_keys) > 0.1, "the arrow key moved the master too little"
+    assert dist(t_keys, t_wheel) > 0.02, "the wheel moved the master too little"
+    assert dist(t_wheel, t_pad) > 0.05, "the gamepad's stick moved the master too little"
+    assert 1 in m["clutch"] and m["clutch"][-1] == 0
+    assert m["feedback_gain"][-1] == 0.5 and max(m["feedback_gain"]) == 1.0

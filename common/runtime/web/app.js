@@ -247,8 +247,16 @@ const btn = $("clutchbtn");
 btn.addEventListener("pointerdown", () => { clutchButton = true; });
 for (const e of ["pointerup", "pointerleave", "pointercancel"]) btn.addEventListener(e, () => { clutchButton = false; });
 $("letgo").addEventListener("click", () => send({ t: "let_go" }));
-function gainSet() { return state && state.gain_set !== null ? state.gain_set : 1; }
-function setGain(v) { send({ t: "gain", v: Math.max(0, Math.min(1, Math.round(v * 100) / 100)) }); }
+let gainAsked = null, gainAskedAt = 0; // the last gain asked for: key presses faster than the state's 30 Hz add up
+function gainSet() {
+  if (gainAsked !== null && performance.now() - gainAskedAt < 1000) return gainAsked;
+  return state && state.gain_set !== null ? state.gain_set : 1;
+}
+function setGain(v) {
+  gainAsked = Math.max(0, Math.min(1, Math.round(v * 100) / 100));
+  gainAskedAt = performance.now();
+  send({ t: "gain", v: gainAsked });
+}
 $("gain").addEventListener("input", (ev) => setGain(+ev.target.value));
 
 let lastInput = performance.now(), lastRumble = 0;
