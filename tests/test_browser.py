@@ -59,7 +59,7 @@ def free_tcp_port() -> int:
 class Pair:
     """A simulated slave and a browser master, as processes, recording their traces."""
 
-    def __init__(self, out: Path, *master_args: str) -> None:
+    def __init__(self, out: Path, *master_args: str, slave_args: tuple = ()) -> None:
         self.out = out
         mport, sport = free_udp_port(), free_udp_port()
         self.port = free_tcp_port()
@@ -69,7 +69,7 @@ class Pair:
         # faults are tests/test_faults.py's)
         common = ("--delay-ms", str(DELAY_MS), "--rt-priority", "0", "--link-timeout-ms", "300",
                   "--max-age-ms", "1000")
-        self.slave = start("slave", out, mport, sport, *common)
+        self.slave = start("slave", out, mport, sport, *common, *slave_args)
         self.master = start("master", out, mport, sport, "--config", "config/master.yaml",
                             "--http", f"127.0.0.1:{self.port}", "--status-file", str(out / "master.status"),
                             *common, *master_args)
@@ -105,8 +105,8 @@ class Pair:
 def pair(tmp_path):
     made = []
 
-    def make(*args):
-        made.append(Pair(tmp_path, *args))
+    def make(*args, slave_args=()):
+        made.append(Pair(tmp_path, *args, slave_args=slave_args))
         return made[-1]
     yield make
     for p in made:
@@ -156,8 +156,6 @@ def test_the_page_loads_and_a_drag_moves_the_master_and_the_slave_follows_after_
     t_end = drag(page, 200)
     page.wait_for_timeout(1500)
     page.screenshot(path=str(tmp_path / "browser.png"))
-    if os.environ.get("TELEOP_UPDATE_FIGURES"):
-        page.screenshot(path=str(FIGURE))
     page.close()
     m, s = p.stop()
     assert not problems, problems
@@ -287,3 +285,33 @@ def test_keys_wheel_gain_and_gamepad_drive_the_master(browser, pair):
     assert dist(t_wheel, t_pad) > 0.05, "the gamepad's stick moved the master too little"
     assert 1 in m["clutch"] and m["clutch"][-1] == 0
     assert m["feedback_gain"][-1] == 0.5 and max(m["feedback_gain"]) == 1.0
+
+
+def test_the_wall_is_felt_against_the_pull_and_the_readme_figure(browser, pair, tmp_path):
+    """paper.yaml's side sponge on both daemons: the person pulls the master past it, the slave
+    stops on it, and the master's feedback pulls the stylus back against the hand (the spring
+    between the goal and the tip stays stretched).  The screenshot is the README's figure
+    (written to docs/figures/browser.png with TELEOP_UPDATE_FIGURES=1)."""
+    p = pair("--scenario", "config/scenarios/paper.yaml", slave_args=("--scenario", "config/scenarios/paper.yaml"))
+    page, problems = open_page(browser, p.url)
+    page.wait_for_timeout(800)
+    page.mouse.move(640, 360)
+    page.mouse.down()
+    page.mouse.move(520, 345, steps=20)  # to the left: joint 1 positive, into the sponge past 8 degrees
+    page.wait_for_timeout(1500)
+    t_shot = time.monotonic()
+    page.screenshot(path=str(tmp_path / "browser.png"))
+    if os.environ.get("TELEOP_UPDATE_FIGURES"):
+        page.screenshot(path=str(FIGURE))
+    pull = page.evaluate("document.getElementById('pull').textContent")
+    page.mouse.up()
+    page.close()
+    m, s = p.stop()
+    assert not problems, problems
+    k = next(i for i, t in enumerate(s["t"]) if t >= t_shot)
+    assert s["contact"][k] == 1 and s["q_s1"][k] < 0.25, "the slave is not on the sponge"
+    j = next(i for i, t in enumerate(m["t"]) if t >= t_shot)
+    assert m["q_m1"][j] > s["q_s1"][k] + 0.1  # the hand pulled the master past where the slave stopped
+    assert m["tau_h1"][j] < -0.1  # and the feedback pulls it back, against the hand
+    assert max(abs(float(f)) for f in pull.split()) > 0.5  # N: the hand's spring stays stretched
+    assert (tmp_path / "browser.png").stat().st_size > 10000
