@@ -194,8 +194,13 @@ def test_the_clutch_keeps_the_offset_and_the_slave_never_jumps(browser, pair):
     # while clutched the device moved, the slave held
     moved = max(abs(a - b) for a, b in zip(device(t_out), device(t_in)))
     assert moved > 0.1, f"the master moved {moved} rad while clutched"
-    held = max(abs(a - b) for a, b in zip(at(s, "q_s", t_out), at(s, "q_s", t_in)))
-    assert held < 0.02, f"the slave moved {held} rad while clutched"
+    # the core was handed one pose throughout, and the slave holds it (it tracks that pose: a
+    # slave still on its way when the clutch went in arrives there and stays)
+    rows = [k for k, t in enumerate(m["t"]) if t_in <= t <= t_out]
+    held = {tuple(m[f"q_m{j}"][k] for j in (1, 2, 3)) for k in rows}
+    assert len(held) == 1, f"the core's pose changed while clutched: {sorted(held)[:3]}"
+    gap = max(abs(a - b) for a, b in zip(at(s, "q_s", t_out), next(iter(held))))
+    assert gap < 0.05, (f"the slave is {gap} rad from the held pose", p.logs())
     assert 1 in m["clutch"] and m["clutch"][-1] == 0
     # after the release: no jump of the slave, and the offset the clutch made is kept
     k_out = next(k for k, v in enumerate(s["t"]) if v >= t_out)

@@ -112,8 +112,11 @@ class ClutchLayer(Device):
             g, target = self.feedback_gain, self.gain_set
             g = target if abs(target - g) <= step else (g + step if target > g else g - step)
             self.feedback_gain = g
-        status = self.inner.write((tau[0] * g, tau[1] * g, tau[2] * g), now)
-        self.applied = self.inner.applied
+        inner = self.inner
+        status = inner.write((tau[0] * g, tau[1] * g, tau[2] * g), now)
+        self.applied = inner.applied
+        if inner.state is not self.state:  # a backend that faulted on its own: said as its state
+            self.state, self.fault_reason, self.last_fault = inner.state, inner.fault_reason, inner.last_fault
         return status
 
     def core_pose_at(self, seq: int) -> Vec3 | None:

@@ -199,9 +199,15 @@ class BrowserServer:
             self._next_log[reason] = now + 5.0
 
     async def _send(self, page: Page, msg: dict) -> None:
+        from websockets.exceptions import ConnectionClosed
         try:
-            await page.ws.send(json.dumps(msg, allow_nan=False, default=float))
-        except Exception:
+            text = json.dumps(msg, allow_nan=False, default=float)
+        except (TypeError, ValueError) as exc:  # a bug of ours, said (never a page's doing: _state cleans)
+            self._note("encode", f"browser message not sent: {exc}")
+            return
+        try:
+            await page.ws.send(text)
+        except (ConnectionClosed, OSError):
             pass  # the page is gone; its handler cleans up
 
     # -- the state, to every page at PUSH_HZ ------------------------------------------------
