@@ -243,3 +243,34 @@ def test_the_openhaptics_stylus_button_is_the_clutch():
             except Exception:
                 pass
         fake.reset()
+
+
+def test_with_the_pairs_key_the_websocket_needs_the_logged_token(tmp_path):
+    import re
+    import secrets
+    key = tmp_path / "teleop.key"
+    key.write_text(secrets.token_hex(32) + "\n")
+    key.chmod(0o600)
+    port = free_tcp_port()
+    p = start("master", tmp_path, free_udp_port(), free_udp_port(), "--http", f"127.0.0.1:{port}",
+              "--key-file", str(key), "--rt-priority", "0")
+    try:
+        deadline = time.monotonic() + 20
+        while "browser page at" not in (tmp_path / "master.log").read_text():
+            assert p.poll() is None and time.monotonic() < deadline, (tmp_path / "master.log").read_text()
+            time.sleep(0.05)
+        token = re.search(r"\?token=([0-9a-f]{32})", (tmp_path / "master.log").read_text()).group(1)
+        assert token not in key.read_text()  # a token derived from the key, not the key
+        with pytest.raises(Exception, match="403"):
+            websockets_sync.connect(f"ws://127.0.0.1:{port}/ws", open_timeout=5)
+        with pytest.raises(Exception, match="403"):
+            websockets_sync.connect(f"ws://127.0.0.1:{port}/ws?token={'0' * 32}", open_timeout=5)
+        c = Client(f"ws://127.0.0.1:{port}/ws?token={token}")
+        assert c.hello["role"] == "driver"
+        c.ws.close()
+        summary, _ = stop(p, tmp_path)
+        assert summary["browser"]["pages"] == 1
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
