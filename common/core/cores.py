@@ -164,6 +164,7 @@ class SlaveCore:
         qs, qsd, qsdd = est
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
+        self.seq += 1  # counts ticks, as the master's (docs/protocol.md): errors sent carry this tick's
         reason = self._limits_ok(qs, qsd)
         if reason is not None:
             self.trip(reason, now)
@@ -183,7 +184,6 @@ class SlaveCore:
                 return hold, None
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             self.e = out.e
-            self.seq += 1
             self._r = None
             return hold, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
                                             self.observer.energy(), ZERO3)
@@ -209,7 +209,6 @@ class SlaveCore:
             self._v_out = ZERO3
         self._tau = tau
         self.e = out.e
-        self.seq += 1
         return tau, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
                                         self.observer.energy(), self._v_out)
 

@@ -1,6 +1,6 @@
 """What a protocol endpoint reports (``common.core.protocol``): a datagram's outcome and the
 link's changes, as events in the manner of h11: a peer's fault is an event and a counter,
-never an exception.
+never an exception; and the link's states with their one transition table, and the counters.
 
 Plain classes with their fields set once, as the messages (``messages._Fields``: equal
 when every field is): compiled, a side tests an event's class and reads its fields
@@ -10,7 +10,9 @@ Python (3 % of a virtual run).
 
 from __future__ import annotations
 
-from typing import ClassVar, Union
+import enum
+from dataclasses import dataclass, field
+from typing import ClassVar, Final, Union
 
 from .messages import MasterState, SlaveErrors, _Fields
 
@@ -81,6 +83,44 @@ class Rejected(_WithReason):
 
 class LinkDown(_WithReason):
     """The watchdog tripped; ``reason`` says after how long."""
+
+
+# -- link state machine -------------------------------------------------------------
+
+class Link(enum.Enum):
+    WAITING = "waiting"    # no bound data from a peer yet
+    UP = "up"              # bound data within the timeout
+    DOWN = "down"          # the peer went silent past the timeout
+    CLOSED = "closed"      # the peer said bye
+
+
+LINK_TRANSITIONS: Final[dict[tuple[Link, str], Link]] = {
+    (Link.WAITING, "valid"): Link.UP,
+    (Link.UP, "valid"): Link.UP,
+    (Link.DOWN, "valid"): Link.UP,
+    (Link.CLOSED, "valid"): Link.UP,
+    (Link.UP, "timeout"): Link.DOWN,
+    (Link.UP, "bye"): Link.CLOSED,
+    (Link.DOWN, "bye"): Link.CLOSED,
+    (Link.WAITING, "bye"): Link.CLOSED,
+    (Link.CLOSED, "bye"): Link.CLOSED,
+    (Link.WAITING, "timeout"): Link.WAITING,
+    (Link.DOWN, "timeout"): Link.DOWN,
+    (Link.CLOSED, "timeout"): Link.CLOSED,
+}
+
+
+@dataclass
+class Counters:
+    tx: int = 0
+    rx: int = 0
+    rx_accepted: int = 0
+    rx_rejected: int = 0
+    rx_stale: int = 0
+    rx_duplicate: int = 0
+    peer_restarts: int = 0
+    rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    prefiltered: int = 0  # of rx_rejected, those refused by ``quick_reject`` (size, shape) before the clock is read
 
 
 Event = Union[StateReceived, ErrorsReceived, PeerHello, PeerSession, PeerBye, Rejected, LinkUp, LinkDown]

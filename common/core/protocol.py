@@ -11,7 +11,7 @@ The link is UP only while bound data (STATE or ERRORS) arrives: a HELLO binds th
 sessions but raises nothing, so under a long delay the link comes up when the first data
 arrives, a delay later, and the watchdog never sees a HELLO followed by silence.
 
-The datagram format (version 2: a msgpack array and an integrity trailer, CRC-32 or a
+The datagram format (version 3: a msgpack array and an integrity trailer, CRC-32 or a
 MAC) and its strict decoder are in ``wire``; the bounds a message must satisfy before use
 in ``plausibility``.  docs/protocol.md is the specification, with the receive checks in
 their order.
@@ -19,16 +19,14 @@ their order.
 
 from __future__ import annotations
 
-import enum
 import hashlib
 import hmac
 import math
 import secrets
-from dataclasses import dataclass, field
 from typing import Final
 
-from .events import (DataReceived, ErrorsReceived, Event, LinkDown, LinkUp, PeerBye, PeerHello, PeerSession,
-                     Rejected, StateReceived)
+from .events import (LINK_TRANSITIONS, Counters, DataReceived, ErrorsReceived, Event, Link, LinkDown, LinkUp,
+                     PeerBye, PeerHello, PeerSession, Rejected, StateReceived)
 from .messages import MasterState, SlaveErrors
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
@@ -43,49 +41,15 @@ WINDOW: Final = 64  # anti-replay window on sequence numbers, as IPsec and DTLS
 WINDOW_MASK: Final = (1 << WINDOW) - 1
 MAX_RATE_HZ: Final = 20000.0  # the fastest a peer can count its seq (the settings' maximum rate)
 SEQ_SLACK: Final = 2 * WINDOW  # a seq may lead the elapsed time by this much (queued, reordered)
+FUTURE_TOLERANCE_S: Final = 0.005  # a t_send ahead of our clock by more (one host's clock) is forged or corrupt
+REPLY_EVERY_S: Final = 0.01  # a HELLO answered at once, but at most this often (a flood costs 100/s)
 
 
 def new_session_id() -> int:
     return secrets.randbits(63) or 1
 
 
-# -- link state machine -------------------------------------------------------------
-
-class Link(enum.Enum):
-    WAITING = "waiting"    # no bound data from a peer yet
-    UP = "up"              # bound data within the timeout
-    DOWN = "down"          # the peer went silent past the timeout
-    CLOSED = "closed"      # the peer said bye
-
-
 _UP: Final = Link.UP  # read on every datagram and tick: a C static, not a lookup in the class
-
-LINK_TRANSITIONS: Final[dict[tuple[Link, str], Link]] = {
-    (Link.WAITING, "valid"): Link.UP,
-    (Link.UP, "valid"): Link.UP,
-    (Link.DOWN, "valid"): Link.UP,
-    (Link.CLOSED, "valid"): Link.UP,
-    (Link.UP, "timeout"): Link.DOWN,
-    (Link.UP, "bye"): Link.CLOSED,
-    (Link.DOWN, "bye"): Link.CLOSED,
-    (Link.WAITING, "bye"): Link.CLOSED,
-    (Link.CLOSED, "bye"): Link.CLOSED,
-    (Link.WAITING, "timeout"): Link.WAITING,
-    (Link.DOWN, "timeout"): Link.DOWN,
-    (Link.CLOSED, "timeout"): Link.CLOSED,
-}
-
-
-@dataclass
-class Counters:
-    tx: int = 0
-    rx: int = 0
-    rx_accepted: int = 0
-    rx_rejected: int = 0
-    rx_stale: int = 0
-    rx_duplicate: int = 0
-    peer_restarts: int = 0
-    rejected_by_reason: dict[str, int] = field(default_factory=dict)
 
 
 class Endpoint:
@@ -108,6 +72,10 @@ class Endpoint:
         self.expect = ERRORS if role == "master" else STATE
         self.seq = 0
         self.peer_session: int | None = None
+        self.peer_addr: object = None  # pinned when bound: data or HELLO from elsewhere is refused (``address``)
+        self._verified = False  # the bound peer has echoed our current session: only a fresh datagram replaces it
+        self._based = False  # the window has its base: the first accepted data of this peer session
+        self._peer_t = -math.inf  # the newest t_send heard from the bound peer session (its host's clock)
         self.peer_seq = 0
         self.last_rx: float | None = None
         self.link = Link.WAITING
@@ -118,6 +86,7 @@ class Endpoint:
         self._trailer = MAC_LEN if key is not None else CRC_LEN
         self._next_hello = -math.inf
         self._next_hello_reply = -math.inf
+        self._reply_due = False  # a HELLO to send at once (an answer, or news of a new binding)
 
     # -- state machine -------------------------------------------------------------
     def _transition(self, event: str) -> tuple[Link, Link]:
@@ -154,11 +123,15 @@ class Endpoint:
         c.rx += 1
         reason = "shape" if data and len(data) <= MAX_DATAGRAM else "size"
         c.rx_rejected += 1
+        c.prefiltered += 1
         c.rejected_by_reason[reason] = c.rejected_by_reason.get(reason, 0) + 1
         return True
 
-    def receive_datagram(self, data: bytes, now: float) -> list[Event]:
-        """Check one datagram in the documented order; every outcome is counted, nothing raises."""
+    def receive_datagram(self, data: bytes, now: float, addr: object = None) -> list[Event]:
+        """Check one datagram in the documented order; every outcome is counted, nothing raises.
+
+        ``addr`` is where it came from (the daemons pass the socket's source address; None
+        in memory, where there is one link): once bound, only the peer's address is heard."""
         self.counters.rx += 1
         if type(data) is not bytes:
             if not isinstance(data, (bytearray, memoryview)):
@@ -196,49 +169,62 @@ class Endpoint:
         answers: int = d[5]
         if mtype != HELLO and mtype != BYE and mtype != self.expect:
             return [self._reject("wrong_direction")]
-        events: list[Event] = []
-        bound = echo == self.session  # the sender has heard this very session of ours
+        # fresh: it echoes our current session, drawn at random at our start, so it was made
+        # after that start by someone who heard us (with a key: our peer, under the MAC)
+        fresh = echo == self.session
+        pinned = self.peer_addr
+        from_peer = pinned is None or addr == pinned
+        if mtype == HELLO:
+            return self._hello(session, echo, fresh, from_peer, addr, t_send, now)
+        if not fresh:
+            return [self._reject("unbound")]
+        if not from_peer and (session == self.peer_session or self.key is None):
+            # the bound peer's data from elsewhere, or without a key anything from elsewhere
+            # (with a key, a fresh datagram of a new session is the peer restarted on a new port)
+            return [self._reject("address")]
         if mtype == BYE:
-            if session != self.peer_session or not bound:
+            if session != self.peer_session:
                 return [self._reject("unbound")]
             self._transition("bye")
             self.last_rx = None
             self.counters.rx_accepted += 1
             return [PeerBye(session)]
-        if mtype == HELLO:
-            # a HELLO names a (possibly new) peer session and binds it; it never raises the
-            # link: only bound data does
-            if session != self.peer_session and (bound or echo == 0 or self.peer_session is None):
-                events.append(self._new_peer_session(session, now))
-            self.counters.rx_accepted += 1
-            events.append(PeerHello(session, bound))
-            if not bound and now >= self._next_hello_reply:
-                # answer at once, so that the handshake takes one round trip, not a hello period
-                self._next_hello = now
-                self._next_hello_reply = now + 0.01
-            return events
-        if not bound:
-            return [self._reject("unbound")]
         scheme: int = d[-1]
         if scheme != self.scheme:
             # a peer running another bilateral scheme: nothing it sends can be used here
             return [self._reject("scheme_mismatch")]
+        if self.max_age is not None:  # one clock (one host): the age is known, before the window is touched
+            if now - t_send > self.max_age:
+                return [self._reject("too_old")]
+            if t_send - now > FUTURE_TOLERANCE_S:
+                return [self._reject("future")]
+        events: list[Event] = []
         if session != self.peer_session:
-            # it knows our session: our peer, restarted; its seq is the new window's base
-            events.append(self._new_peer_session(session, now))
+            # it knows our session: our peer, restarted; its first data is the new window's base
+            if self._older_than_peer(t_send, now):
+                return [self._reject("stale_session")]
+            events.append(self._new_peer_session(session, now, addr, t_send))
+        self._verified = True
+        if not self._based:
+            # the first data of this peer session: its seq is the base, whatever the peer's
+            # uptime (it counts from its own start), and the jump bound runs from here
+            self._based = True
+            self._window = 1
+            self.peer_seq = seq
+            self._t_seq = now
         elif seq > self.peer_seq + SEQ_SLACK + MAX_RATE_HZ * max(0.0, now - self._t_seq):
             # further ahead than the peer can have counted since we last heard it: corrupt or
             # forged; refused without touching the window, which it would poison
             events.append(self._reject("seq_jump"))
             return events
-        verdict = self._window_check(seq, now)
-        if verdict is not None:
-            events.append(Rejected(verdict))
-            return events
-        if self.max_age is not None and now - t_send > self.max_age:
-            events.append(self._reject("too_old"))
-            return events
+        else:
+            verdict = self._window_check(seq, now)
+            if verdict is not None:
+                events.append(Rejected(verdict))
+                return events
         self.last_rx = now
+        if t_send > self._peer_t:
+            self._peer_t = t_send
         self.counters.rx_accepted += 1
         if self.link is not _UP:  # (UP stays UP on valid: the table's self-transition)
             self._transition("valid")
@@ -254,11 +240,61 @@ class Endpoint:
             events.append(ErrorsReceived(errors, now - t_send))
         return events
 
-    def _new_peer_session(self, session: int, now: float) -> PeerSession:
+    def _hello(self, session: int, echo: int, fresh: bool, from_peer: bool, addr: object, t_send: float,
+               now: float) -> list[Event]:
+        """A HELLO names the sender's session; it binds, never raises the link (only data does).
+
+        Who may (re)bind: a HELLO that echoes our current session (fresh: a replay of an
+        earlier session cannot, our session is new at every start); any HELLO while we are
+        unbound or only bound by a HELLO that never echoed us.  A HELLO of an unknown
+        session that echoes nobody (0) is a peer that has not heard us, perhaps our peer
+        restarted: the binding stays and the HELLO is answered, so the peer can echo us
+        and prove it.  One that echoes another session of ours was recorded earlier."""
+        events: list[Event] = []
+        if session == self.peer_session:
+            if not from_peer and not (fresh and self.key is not None):
+                return [self._reject("address")]
+            if fresh:
+                self._verified = True
+            if addr is not None:
+                self.peer_addr = addr
+            if t_send > self._peer_t:
+                self._peer_t = t_send
+        elif fresh:
+            if not from_peer and self.key is None:
+                return [self._reject("address")]
+            if self._older_than_peer(t_send, now):
+                return [self._reject("stale_session")]
+            events.append(self._new_peer_session(session, now, addr, t_send))
+            self._verified = True
+            self._reply_due = True  # tell it at once that we heard it (it may send no data before)
+        elif self.peer_session is None or not self._verified:
+            events.append(self._new_peer_session(session, now, addr, t_send))
+        elif not from_peer:
+            return [self._reject("address")]
+        elif echo != 0:
+            return [self._reject("stale_hello")]  # echoes a session of ours that is not the current one
+        self.counters.rx_accepted += 1
+        events.append(PeerHello(session, fresh))
+        if not fresh:
+            self._reply_due = True  # answer at once: the handshake takes a round trip, not a hello period
+        return events
+
+    def _older_than_peer(self, t_send: float, now: float) -> bool:
+        """A new session made before the bound peer's latest message, while that peer's data
+        still flows: the peer's earlier incarnation (a recording, or in flight), not its
+        restart.  Both incarnations stamp with the peer host's one monotonic clock."""
+        return self._verified and t_send <= self._peer_t and self.link_ok(now)
+
+    def _new_peer_session(self, session: int, now: float, addr: object, t_send: float) -> PeerSession:
         restarted = self.peer_session is not None
         if restarted:
             self.counters.peer_restarts += 1
         self.peer_session = session
+        self.peer_addr = addr
+        self._verified = False
+        self._peer_t = t_send
+        self._based = False  # the window's base: this session's first accepted data
         self.peer_seq = 0
         self._window = 0
         self._t_seq = now
@@ -271,8 +307,14 @@ class Endpoint:
 
     def hello_due(self, now: float) -> bytes | None:
         """A HELLO when one is due: at the start, every ``hello_interval`` while the link is
-        not up, and at once (at most every 10 ms) after a HELLO from a peer that does not
-        know our session yet.  None otherwise."""
+        not up, and at once (at most every 10 ms, whatever the link) after a HELLO from a
+        peer that does not know our session yet or when a new peer session is bound.  None
+        otherwise."""
+        if self._reply_due and now >= self._next_hello_reply:
+            self._reply_due = False
+            self._next_hello_reply = now + REPLY_EVERY_S
+            self._next_hello = now + self.hello_interval
+            return self.encode_hello(now)
         if now < self._next_hello:
             return None
         started = self._next_hello > -math.inf

@@ -30,11 +30,14 @@ from ..model import compiled
 from .cores import MasterCore, SlaveCore, command, finite3
 from .events import DataReceived, LinkDown, PeerBye, PeerSession, Rejected
 from .protocol import Endpoint
+from .ratelog import RateLimitedLog
 
-# refusals that say the peer (or the network) sent something wrong: a WARNING, rate-limited.
-# The others (stale, duplicate, too_old, unbound) are what delay, reordering and restarts do.
-BENIGN_REASONS: Final = frozenset(("stale", "duplicate", "too_old", "unbound"))
-LOG_EVERY_S: Final = 5.0
+# refusals that say the peer (or the network) sent something wrong: a WARNING, at most one
+# line a second per reason with its count.  too_old and unbound are what delay and restarts
+# do: INFO, rate-limited alike.  stale and duplicate are no refusals (rx_stale counts them).
+BENIGN_REASONS: Final = frozenset(("too_old", "unbound"))
+NOT_REFUSALS: Final = frozenset(("stale", "duplicate"))
+LOG_EVERY_S: Final = 1.0
 
 ZERO = (0.0, 0.0, 0.0)
 NAN: Final = float("nan")
@@ -71,38 +74,41 @@ class Side:
         """Called with each accepted message's one-way delay (the daemon's telemetry)."""
         self._first_tick = True
         self._logged_transitions = 0
-        self._reject_log: dict[str, list] = {}  # reason -> [next log time, count since the last line]
+        self.rate_log = RateLimitedLog(self.log, LOG_EVERY_S)  # what a peer can make happen often
+        self._prefiltered_said = 0
 
     # -- datagrams in ------------------------------------------------------------------
-    def receive_datagram(self, data: bytes, now: float) -> None:
-        for ev in self.endpoint.receive_datagram(data, now):
+    def receive_datagram(self, data: bytes, now: float, addr: object = None) -> None:
+        for ev in self.endpoint.receive_datagram(data, now, addr):
             if isinstance(ev, DataReceived):  # (StateReceived or ErrorsReceived: a native test when compiled)
                 if self.observe_delay is not None:
                     self.observe_delay(ev.delay)
                 self._take(ev.msg, now)
             elif isinstance(ev, PeerSession):
                 if ev.restarted:
-                    self.log.warning("peer restarted (new session %x): tracking resets", ev.session)
+                    self.rate_log.note("peer_restart", now, logging.WARNING,
+                                       "peer restarted %d time(s), latest new session %x: tracking resets", ev.session)
                     self._link_lost(now)
                 else:
                     self.log.info("peer session %x", ev.session)
             elif isinstance(ev, PeerBye):
                 self.log.info("peer said bye: link closed, device to its safe state")
                 self._link_lost(now)
-            elif isinstance(ev, Rejected) and ev.reason not in BENIGN_REASONS:
+            elif isinstance(ev, Rejected) and ev.reason not in NOT_REFUSALS:
                 self._rejected(ev.reason, now)
 
     def _rejected(self, reason: str, now: float) -> None:
-        """No silent fault: a refused datagram is logged at once, then at most every 5 s per reason."""
-        entry = self._reject_log.get(reason)
-        if entry is None:
-            entry = self._reject_log[reason] = [-float("inf"), 0]
-        entry[1] += 1
-        if now >= entry[0]:
-            self.log.warning("refused %d datagram(s) from the peer: %s (counted in the summary's "
-                             "rejected_by_reason; nothing of them reached the %s)", entry[1], reason, self.role)
-            entry[0] = now + LOG_EVERY_S
-            entry[1] = 0
+        """No silent fault: a refused datagram is logged at once, then at most once a second per reason."""
+        self.rate_log.note(reason, now, logging.INFO if reason in BENIGN_REASONS else logging.WARNING,
+                           "refused %d datagram(s): %s (counted in the summary's rejected_by_reason; nothing of "
+                           "them reached the %s)", reason, self.role)
+
+    def _say_prefiltered(self, now: float) -> None:
+        n = self.endpoint.counters.prefiltered
+        self.rate_log.note("prefilter", now, logging.WARNING,
+                           "refused %d datagram(s) by their first byte or size (not this protocol: counted in "
+                           "rejected_by_reason as shape or size)", n=n - self._prefiltered_said)
+        self._prefiltered_said = n
 
     def _take(self, msg, now: float) -> None:
         raise NotImplementedError
@@ -121,6 +127,9 @@ class Side:
     # -- the tick ------------------------------------------------------------------------
     def tick(self, now: float) -> list[bytes]:
         ep = self.endpoint
+        if ep.counters.prefiltered != self._prefiltered_said:
+            self._say_prefiltered(now)
+        self.rate_log.flush(now)
         for ev in ep.poll(now):
             if type(ev) is LinkDown:
                 self.link_downs += 1

@@ -74,6 +74,7 @@ class Daemon:
         self.stop_event: asyncio.Event | None = None
         self.exit_reason = "running"
         self.socket_errors = self.send_errors = 0
+        self._errors_said = (0, 0)  # (send, socket) errors already logged
         self.t_start = 0.0
         self._next_status = 0.0
         self._qos_fd: int | None = None
@@ -89,7 +90,7 @@ class Daemon:
     # -- network ---------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
         try:
-            self.side.receive_datagram(data, time.monotonic())
+            self.side.receive_datagram(data, time.monotonic(), addr)
         except Exception as exc:  # nothing a peer sends may stop the loop; count and say it once
             self.side.endpoint.counters.rx_rejected += 1
             if self.exception is None:
@@ -129,14 +130,14 @@ class Daemon:
         quick_reject = self.side.endpoint.quick_reject
         for _ in range(READ_BATCH):
             try:
-                data = sock.recv(4096)
+                data, addr = sock.recvfrom(4096)  # (the source: once bound, only the peer's is heard)
             except BlockingIOError:
                 return
             except OSError:  # ICMP port unreachable while the peer is not up
                 self.socket_errors += 1
                 continue
             if not quick_reject(data):  # junk: counted, nothing else done
-                self.on_datagram(data, None)
+                self.on_datagram(data, addr)
 
     # -- the tick ----------------------------------------------------------------
     def on_timer(self) -> None:
@@ -183,7 +184,20 @@ class Daemon:
     def _link_word(self) -> str:
         return "up" if self.side.link_ok else self.side.endpoint.link.value
 
+    def _say_socket_errors(self, now: float) -> None:
+        """Sends and reads that failed (ICMP port unreachable while the peer is down, a full
+        buffer): counted every time, said at most once a second with the count."""
+        log = self.side.rate_log
+        if self.send_errors != self._errors_said[0]:
+            log.note("send_error", now, logging.WARNING, "%d datagram(s) could not be sent to the peer at %s:%d "
+                     "(is it running?)", *self.net.peer, n=self.send_errors - self._errors_said[0])
+        if self.socket_errors != self._errors_said[1]:
+            log.note("socket_error", now, logging.WARNING, "%d read(s) of the socket failed (ICMP port unreachable: "
+                     "the peer at %s:%d is not up)", *self.net.peer, n=self.socket_errors - self._errors_said[1])
+        self._errors_said = (self.send_errors, self.socket_errors)
+
     def _status(self, now: float) -> None:
+        self._say_socket_errors(now)
         self.telemetry.status_line(self.log, self.side.endpoint.counters, self.delay_line.dropped,
                                    self.delay_line.sent, self._link_word())
         self._next_status = now + 1.0
