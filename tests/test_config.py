@@ -127,3 +127,24 @@ def test_cli_exits_2_with_one_line_naming_file_and_field(tmp_path):
     r = subprocess.run([sys.executable, "-m", "common.experiments.cli", "--scenario", str(tmp_path / "missing.yaml"),
                         "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "missing.yaml" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("text, field, message", [
+    ("rate_hz: 1600\nrate_hz: 800\n", "rate_hz", "given twice (lines 1 and 2)"),
+    ("control:\n  kp: [400, 400, 400]\n  kd: [1, 1, 1]\n  kp: [1, 1, 1]\n", "control.kp", "given twice"),
+    ("control: null\n", "control", "must not be null"),
+    ("control:\n  kp: null\n", "control.kp", "must not be null"),
+    ("rate_hz: 1600.5\n", "rate_hz", "must be an integer"),
+    ("rate_hz: " + "9" * 5000 + "\n", "rate_hz", "too large"),
+    ("control: {kp: [1" + "0" * 30 + ", 400, 400]}\n", "control.kp[0]", "too large"),
+], ids=["duplicate", "duplicate-nested", "null-section", "null-value", "fraction", "5000-digits", "huge"])
+def test_the_daemon_refuses_a_config_with_one_line_naming_file_and_field(tmp_path, text, field, message):
+    """Through the real command: what YAML would take silently (the last of two keys, a
+    null for a default) or could not take at all (a 5000-digit integer) is one line, exit 2."""
+    p = write(tmp_path, "bad.yaml", text)
+    r = subprocess.run([sys.executable, "-m", "slave", "--config", str(p)], capture_output=True, text=True,
+                       timeout=60)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr[-2000:]
+    assert f"{p}: {field}: " in lines[0] and message in lines[0]

@@ -2,7 +2,10 @@
 
 A ``ConfigError`` prints as one line, ``FILE: FIELD: what is wrong``; the
 command-line programs turn it into exit code 2.  Unknown keys are errors, so a
-typo never silently falls back to a default.
+typo never silently falls back to a default; so are a key given twice (YAML would keep
+the last one silently), a null where a value or a section is expected (null is a value
+only where the documented default is null), a fraction where an integer is expected
+and a number too large for any field.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import yaml
 
 EXIT_CONFIG = 2
 _REQUIRED = object()
+MAX_MAGNITUDE = 2 ** 63  # no field needs a larger number; past it a float would overflow
 
 
 class ConfigError(Exception):
@@ -61,17 +65,50 @@ def load_yaml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(p, "", "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(p, "", f"cannot read: {exc}") from None
+    loader = _Loader(text)
     try:
-        data = yaml.load(text, Loader=_Loader)
+        node = loader.get_single_node()
+        if node is not None:
+            _no_duplicate_keys(p, node, "")
+        data = loader.construct_document(node) if node is not None else None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(p, "", f"not valid YAML{where}") from None
+    except ValueError as exc:  # a number Python will not read from text (more than 4300 digits)
+        raise ConfigError(p, "", f"a value that cannot be read: {str(exc).splitlines()[0]}") from None
+    finally:
+        loader.dispose()
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise ConfigError(p, "", f"top level must be a mapping, got {type(data).__name__}")
     return data
+
+
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+MAX_NUMBER_CHARS = 40  # a 64-bit integer has 20 digits, a float64 17 significant ones
+
+
+def _no_duplicate_keys(path: Path, node: yaml.Node, prefix: str) -> None:
+    """A key given twice in one mapping is refused, naming it (YAML would keep the last);
+    so is a number too long to be any field's (read, a 5000-digit one would raise)."""
+    if isinstance(node, yaml.ScalarNode):
+        if node.tag in _NUMBER_TAGS and len(node.value) > MAX_NUMBER_CHARS:
+            raise ConfigError(path, prefix or "(top)", f"a number of {len(node.value)} characters: too large")
+    elif isinstance(node, yaml.MappingNode):
+        seen: dict[object, int] = {}
+        for k, v in node.value:
+            key = k.value if isinstance(k, yaml.ScalarNode) else None
+            name = f"{prefix}.{key}" if prefix else str(key)
+            if key is not None:
+                if key in seen:
+                    raise ConfigError(path, name, f"given twice (lines {seen[key] + 1} and {k.start_mark.line + 1})")
+                seen[key] = k.start_mark.line
+            _no_duplicate_keys(path, v, name)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, v in enumerate(node.value):
+            _no_duplicate_keys(path, v, f"{prefix}[{i}]")
 
 
 class Section:
@@ -111,11 +148,16 @@ class Section:
         if key in self._overlay:
             self._from_overlay.add(key)
             return self._overlay[key]
-        if key not in self.data or self.data[key] is None and default is not _REQUIRED:
+        if key not in self.data:
             if default is _REQUIRED:
                 raise self.error(key, "missing")
             return default
-        return self.data[key]
+        v = self.data[key]
+        if v is None and default is not None:
+            # null is a value only where the default is null: elsewhere it would silently
+            # mean the default, which the file's reader cannot tell from a typo
+            raise self.error(key, "must not be null (remove the line to get the default)")
+        return v
 
     def number(self, key: str, default: Any = _REQUIRED, *, positive: bool = False,
                nonneg: bool = False, minimum: float | None = None, maximum: float | None = None,
@@ -129,6 +171,8 @@ class Section:
                       minimum: float | None, maximum: float | None, integer: bool) -> Any:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.error(key, f"must be a number, got {v!r}")
+        if isinstance(v, int) and not -MAX_MAGNITUDE < v < MAX_MAGNITUDE:
+            raise self.error(key, f"too large ({v.bit_length()} bits; at most 63)")
         if not math.isfinite(v):
             raise self.error(key, f"must be finite, got {v!r}")
         if integer and int(v) != v:

@@ -126,7 +126,7 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
     if role not in ROLES:
         raise ValueError(role)
     top = Section(load_yaml(path), path, overlay={"rate_hz": rate_hz}, overlay_names={"rate_hz": "--rate-hz"})
-    rate = top.number("rate_hz", 1600.0, minimum=10.0, maximum=20000.0)
+    rate = float(top.number("rate_hz", 1600, minimum=10, maximum=20000, integer=True))  # ticks a second: whole
     ctl = top.section("control")
     kp = ctl.vector("kp", default=[400.0, 400.0, 400.0], positive=True)
     kd = ctl.vector("kd", default=[40.0, 40.0, 40.0], positive=True)
