@@ -148,3 +148,15 @@ def test_the_daemon_refuses_a_config_with_one_line_naming_file_and_field(tmp_pat
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1, r.stderr[-2000:]
     assert f"{p}: {field}: " in lines[0] and message in lines[0]
+
+
+@pytest.mark.integration
+def test_a_bad_key_file_names_the_flag_or_the_config_key_it_came_from(tmp_path):
+    key = write(tmp_path, "k.key", "not hex")
+    key.chmod(0o600)
+    cfg = write(tmp_path, "slave.yaml", f"network:\n  key_file: {key}\n")
+    for args, named in ((["--key-file", str(key)], "command line: --key-file: "),
+                        (["--config", str(cfg)], f"{cfg}: network.key_file: ")):
+        r = subprocess.run([sys.executable, "-m", "slave", *args], capture_output=True, text=True, timeout=60)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.returncode == 2 and len(lines) == 1 and named in lines[0] and "hex" in lines[0], r.stderr

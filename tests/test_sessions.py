@@ -41,26 +41,28 @@ class Daemon:
     has_state: bool = False  # slave: a master state held (sends ERRORS)
     answers: int = 0
     first_data: float | None = None
+    n_data: int = 0  # data accepted
+    ticks: int = 0  # its seq: ticks counted since its start
     refused: list = field(default_factory=list)   # (reason, genuine)
 
     def __post_init__(self):
         self.addr = (self.role, 1)
         self.ep = Endpoint(self.role, key=self.key, hello_interval_s=HELLO_S, link_timeout_s=0.025)
 
-    def seq(self, now: float) -> int:
-        return int(round((now - self.start) * RATE)) + 1
-
     def tick(self, now: float) -> list[bytes]:
         ep = self.ep
+        if self.ticks == 0:  # its first tick here: the ticks it counted before (its uptime)
+            self.ticks = int(round((now - self.start) * RATE))
+        self.ticks += 1
         for ev in ep.poll(now):
             if isinstance(ev, LinkDown):
                 self.has_state = False
         out = []
         if ep.bound:
             if self.role == "master":
-                out.append(ep.encode_state(MasterState(self.seq(now), now, (0.1, 0.2, 0.3), Z, Z), now))
+                out.append(ep.encode_state(MasterState(self.ticks, now, (0.1, 0.2, 0.3), Z, Z), now))
             elif self.has_state:
-                out.append(ep.encode_errors(SlaveErrors(self.seq(now), now, self.answers, Z, Z, Z, 0), now))
+                out.append(ep.encode_errors(SlaveErrors(self.ticks, now, self.answers, Z, Z, Z, 0), now))
         h = ep.hello_due(now)
         if h is not None:
             out.append(h)
@@ -75,6 +77,7 @@ class Daemon:
             elif isinstance(ev, PeerSession) and ev.restarted:
                 self.has_state = False
             elif isinstance(ev, DataReceived):
+                self.n_data += 1
                 if self.first_data is None:
                     self.first_data = now
                 if self.role == "slave":
@@ -260,3 +263,23 @@ def test_a_timestamp_from_the_future_is_refused():
     assert s.receive_datagram(m.encode_state(MasterState(1, 100.0, Z, Z, Z), 100.0), 0.0) == [Rejected("future")]
     evs = s.receive_datagram(m.encode_state(MasterState(2, 0.001, Z, Z, Z), 0.001), 0.0)  # within the tolerance
     assert any(isinstance(e, DataReceived) for e in evs)
+
+
+def test_a_flood_of_forged_hellos_before_the_master_starts_does_not_keep_the_pair_apart():
+    """Without a key, from a third port, a new session in every HELLO at 2 kHz, from before
+    the master's start: the slave's binding by a HELLO alone is taken by them, but the
+    master's first data (it echoes the slave) binds for good; no flip after."""
+    t0 = 10000.0
+    daemons = {"slave": Daemon("slave", t0 - 100.0, None)}
+    net = Network(random.Random(2), 0.001, 0.0, 0.0, 0.0)
+    flood = [(t0 + i * 0.0005, lambda now: net.flight.append(
+        (now, 0, Endpoint("master").encode_hello(now), ("forger", 9), "slave"))) for i in range(4000)]
+
+    def start_master(now):
+        daemons["master"] = Daemon("master", now, None)
+    run(daemons, net, t0, t0 + 2.0, flood + [(t0 + 0.5, start_master)])
+    s, m = daemons["slave"], daemons["master"]
+    assert s.first_data is not None and s.first_data - (t0 + 0.5) <= 2 * 0.001 + HELLO_S + 4 * DT
+    assert s.ep.peer_session == m.ep.session and s.ep.counters.peer_restarts == 0
+    assert genuine_refusals(m) == [] and {r for r, _ in s.refused} == {"address"}
+    assert s.n_data > 0.95 * (2.0 - (s.first_data - t0)) * RATE  # every tick's, from the first on

@@ -178,9 +178,10 @@ class Endpoint:
             return self._hello(session, echo, fresh, from_peer, addr, t_send, now)
         if not fresh:
             return [self._reject("unbound")]
-        if not from_peer and (session == self.peer_session or self.key is None):
+        if not from_peer and self._verified and (session == self.peer_session or self.key is None):
             # the bound peer's data from elsewhere, or without a key anything from elsewhere
-            # (with a key, a fresh datagram of a new session is the peer restarted on a new port)
+            # (with a key, a fresh datagram of a new session is the peer restarted on a new port;
+            # a pin set by a HELLO alone is provisional: data that echoes us moves it)
             return [self._reject("address")]
         if mtype == BYE:
             if session != self.peer_session:
@@ -223,6 +224,8 @@ class Endpoint:
                 events.append(Rejected(verdict))
                 return events
         self.last_rx = now
+        if not from_peer:
+            self.peer_addr = addr
         if t_send > self._peer_t:
             self._peer_t = t_send
         self.counters.rx_accepted += 1
@@ -287,7 +290,7 @@ class Endpoint:
         return self._verified and t_send <= self._peer_t and self.link_ok(now)
 
     def _new_peer_session(self, session: int, now: float, addr: object, t_send: float) -> PeerSession:
-        restarted = self.peer_session is not None
+        restarted = self.peer_session is not None and self._verified  # (not a binding by a HELLO alone)
         if restarted:
             self.counters.peer_restarts += 1
         self.peer_session = session

@@ -89,8 +89,9 @@ class Side:
                     self.rate_log.note("peer_restart", now, logging.WARNING,
                                        "peer restarted %d time(s), latest new session %x: tracking resets", ev.session)
                     self._link_lost(now)
-                else:
-                    self.log.info("peer session %x", ev.session)
+                else:  # (a flood of HELLOs before the binding is verified: many, so rate-limited too)
+                    self.rate_log.note("peer_session", now, logging.INFO, "%d peer session(s) heard, latest %x",
+                                       ev.session)
             elif isinstance(ev, PeerBye):
                 self.log.info("peer said bye: link closed, device to its safe state")
                 self._link_lost(now)

@@ -1,4 +1,4 @@
-"""The datagram format, version 2 (docs/protocol.md): the body, its integrity trailer, and
+"""The datagram format, version 3 (docs/protocol.md): the body, its integrity trailer, and
 the strict decoder.
 
 A datagram is a msgpack array (the body) followed by a trailer: HMAC-SHA256(key, body)

@@ -45,7 +45,7 @@ def _run(role: str, args) -> tuple[int, Exception | None]:
     """The exit code, and the error that stopped the start (said by the caller, last)."""
     try:
         cfg, net, scenario, run = load(args, role)
-        key = read_key(net.key_file, cfg.path) if net.key_file else None
+        key = read_key(net.key_file, *net.key_origin) if net.key_file else None
         endpoint = Endpoint(role, link_timeout_s=net.link_timeout_ms / 1000.0, key=key,
                             max_age_s=net.max_age_s, hello_interval_s=net.hello_interval_ms / 1000.0,
                             scheme=cfg.scheme.code)

@@ -58,6 +58,7 @@ class NetSettings:
     hello_interval_ms: float = 100.0
     timer: str = "timerfd"
     key_file: str | None = None
+    key_origin: tuple[str, str] = ("", "key_file")  # what an error about the key names: (file, field) or the flag
     max_age_ms: float | None = None        # None: own delay + jitter + 50 ms (symmetric injection assumed)
     insecure: bool = False
     pm_qos: bool = True
@@ -83,22 +84,23 @@ def is_loopback(host: str) -> bool:
         return host == "localhost"
 
 
-def read_key(path: str, source: str) -> bytes:
-    """A pre-shared key: hex in a file nobody else can read.  The key itself is never logged."""
+def read_key(path: str, source: str, name: str = "key_file") -> bytes:
+    """A pre-shared key: hex in a file nobody else can read.  The key itself is never logged.
+    An error names ``source: name``: the config file and its key, or the command line's flag."""
     try:
         st = os.stat(path)
     except OSError as exc:
-        raise ConfigError(source, "key_file", f"{path}: {exc.strerror}") from None
+        raise ConfigError(source, name, f"{path}: {exc.strerror}") from None
     if st.st_mode & 0o077:
-        raise ConfigError(source, "key_file", f"{path} is readable by others (mode {st.st_mode & 0o777:o}); "
+        raise ConfigError(source, name, f"{path} is readable by others (mode {st.st_mode & 0o777:o}); "
                                               f"chmod 600 {path}")
     try:
         text = open(path).read().strip()
         key = bytes.fromhex(text)
     except (OSError, ValueError):
-        raise ConfigError(source, "key_file", f"{path} must hold the key in hex") from None
+        raise ConfigError(source, name, f"{path} must hold the key in hex") from None
     if len(key) < 16:
-        raise ConfigError(source, "key_file", f"{path}: the key must have at least 16 bytes (32 hex digits)")
+        raise ConfigError(source, name, f"{path}: the key must have at least 16 bytes (32 hex digits)")
     return key
 
 
@@ -150,6 +152,8 @@ def read_net(sec: Section | None, role: str, path: str) -> NetSettings:
         burst_exit=sec.number("burst_exit", 1.0, positive=True, maximum=1.0),
         outages=tuple(_outage(sec, f"outages[{i}]", o) for i, o in enumerate(sec.raw_list("outages", []))),
     )
+    key_file = sec.string("key_file", None)
+    origin = sec.error("key_file", "")  # (--key-file on the command line, or the file's network.key_file)
     cpu = sec.number("cpu", None, integer=True, minimum=0, maximum=4095)
     if cpu is not None and cpu not in os.sched_getaffinity(0):
         raise sec.error("cpu", f"CPU {cpu} is not available to this process "
@@ -159,7 +163,7 @@ def read_net(sec: Section | None, role: str, path: str) -> NetSettings:
         link_timeout_ms=sec.number("link_timeout_ms", 25.0, positive=True, maximum=10000.0),
         hello_interval_ms=sec.number("hello_interval_ms", 100.0, positive=True, maximum=10000.0),
         timer=sec.string("timer", "timerfd", choices=("timerfd", "sleep")),
-        key_file=sec.string("key_file", None),
+        key_file=key_file, key_origin=(origin.path, origin.field),
         max_age_ms=sec.number("max_age_ms", None, nonneg=True, maximum=60000.0),
         insecure=sec.boolean("insecure", False),
         pm_qos=sec.boolean("pm_qos", True),
