@@ -28,6 +28,27 @@ def torques_within_limits(path, names):
     return all(abs(r[i]) <= LIMIT and math.isfinite(r[i]) for r in rows for i in idx)
 
 
+def wait_for_log(path, text, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while not (path.exists() and text in path.read_text()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{text!r} never in {path}")
+        time.sleep(0.1)
+
+
+def wait_until_tracking(out, timeout=60.0):
+    """Until the slave's trace shows TRACKING: a start takes 0.5 s here, 5 s on a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if 0.0 in column(out / "slave.csv", "mode"):
+                return
+        except (OSError, ValueError, IndexError):  # not written yet, or a row being written
+            pass
+        time.sleep(0.2)
+    raise TimeoutError("the slave never tracked")
+
+
 def first_time(path, name, pred, after=-math.inf):
     header, rows = read_csv(path)
     it, ic = header.index("t"), header.index(name)
@@ -95,16 +116,19 @@ def test_an_outage_puts_the_slave_in_hold_within_the_watchdog_and_it_resumes(tmp
 
 def test_master_killed_and_restarted_slave_holds_and_resumes_with_the_new_session(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "9")
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "30")
     m = start("master", tmp_path, mport, sport, "--scenario", FREE)
-    time.sleep(3.0)
+    wait_until_tracking(tmp_path)
+    time.sleep(2.0)
     m.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     m.wait()
     time.sleep(1.5)
     (tmp_path / "first_master.csv").write_bytes((tmp_path / "master.csv").read_bytes())
-    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3.5")
-    assert wait(m2, 40) == 0 and wait(s, 40) == 0
+    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4")
+    assert wait(m2, 40) == 0
+    s.send_signal(signal.SIGINT)
+    assert wait(s, 40) == 0
     t_down = first_time(tmp_path / "slave.csv", "link_ok", lambda v: v == 0.0, after=t_kill - 0.2)
     assert t_down is not None and t_down - t_kill < 0.2  # watchdog 25 ms, margin for a loaded machine
     header, rows = read_csv(tmp_path / "slave.csv")
@@ -113,6 +137,10 @@ def test_master_killed_and_restarted_slave_holds_and_resumes_with_the_new_sessio
     assert rows[-1][im] == 0.0 or any(r[im] == 0.0 for r in rows if r[it] > t_kill + 2.0)
     ss = summary(tmp_path, "slave")
     assert ss["peer_restarts"] >= 1 and ss["exception"] is None
+    # the new master takes the slave's first ERRORS as its window's base, whatever the
+    # slave's seq after its uptime: nothing refused (before, seq_jump until the bound caught up)
+    ms2 = summary(tmp_path, "master")
+    assert {r for r in ms2["rejected_by_reason"] if r != "too_old"} == set() and ms2["rx_accepted"] > 1000
 
 
 FLOOD = r"""
@@ -130,7 +158,7 @@ def test_a_flood_of_junk_is_counted_while_the_loop_keeps_its_rate(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
     s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "9")
     m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "9")
-    time.sleep(2.0)
+    wait_until_tracking(tmp_path)  # (the slave's socket is open: nothing of the flood is sent into the void)
     flood = subprocess.run([sys.executable, "-c", FLOOD, str(sport), "100000"], timeout=60)
     assert flood.returncode == 0
     assert wait(m, 40) == 0 and wait(s, 40) == 0
@@ -197,7 +225,7 @@ def test_a_replayed_session_never_moves_the_slave(tmp_path):
     # replay it into a fresh slave, twice over
     mport, sport = free_udp_port(), free_udp_port()
     s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", key)
-    time.sleep(1.0)
+    wait_for_log(tmp_path / "slave.log", "slave up: listening")  # its socket is open
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         for _ in range(2):
             for d in recorded:

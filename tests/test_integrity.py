@@ -111,7 +111,7 @@ def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
     assert ss["faults"] == 0 and ms["faults"] == 0
     assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
     log = (tmp_path / "slave.log").read_text()
-    assert "WARNING refused 1 datagram(s) from the peer: implausible_position" in log
+    assert "WARNING refused 1 datagram(s): implausible_position" in log
     _within_stops(tmp_path / "slave.csv")
     assert set(column(tmp_path / "slave.csv", "faults")) == {0.0}
 

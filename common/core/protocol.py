@@ -255,7 +255,7 @@ class Endpoint:
         and prove it.  One that echoes another session of ours was recorded earlier."""
         events: list[Event] = []
         if session == self.peer_session:
-            if not from_peer and not (fresh and self.key is not None):
+            if not from_peer and self._verified and not (fresh and self.key is not None):
                 return [self._reject("address")]
             if fresh:
                 self._verified = True
@@ -264,7 +264,7 @@ class Endpoint:
             if t_send > self._peer_t:
                 self._peer_t = t_send
         elif fresh:
-            if not from_peer and self.key is None:
+            if not from_peer and self._verified and self.key is None:
                 return [self._reject("address")]
             if self._older_than_peer(t_send, now):
                 return [self._reject("stale_session")]
