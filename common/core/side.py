@@ -28,7 +28,7 @@ from typing import Any, Callable, ClassVar, Final
 from ..hal.device import Device
 from ..model import compiled
 from .cores import MasterCore, SlaveCore, command, finite3
-from .events import DataReceived, LinkDown, PeerBye, PeerSession, Rejected
+from .events import DataReceived, LinkDown, PeerBye, PeerHello, PeerSession, Rejected
 from .protocol import Endpoint
 from .ratelog import RateLimitedLog
 
@@ -97,6 +97,10 @@ class Side:
                 self._link_lost(now)
             elif isinstance(ev, Rejected) and ev.reason not in NOT_REFUSALS:
                 self._rejected(ev.reason, now)
+            elif isinstance(ev, PeerHello) and ev.session != self.endpoint.peer_session:
+                # a peer restarted, or a recording: it binds nothing until it echoes our challenge
+                self.rate_log.note("challenge", now, logging.INFO, "%d HELLO(s) of session %x, which has not heard "
+                                   "this one: answered with a challenge, the bound peer kept", ev.session)
 
     def _rejected(self, reason: str, now: float) -> None:
         """No silent fault: a refused datagram is logged at once, then at most once a second per reason."""
