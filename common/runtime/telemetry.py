@@ -1,5 +1,6 @@
 """What a daemon tells about itself: the status line each second, the status file for
-healthchecks, and the summary at exit; the histograms behind them.
+healthchecks (written by a thread of its own, ``StatusWriter``), and the summary at exit; the
+histograms behind them.
 
 Files are written atomically (a temporary file in the same directory, then rename), so a
 reader, a healthcheck or a crash never sees half a file.
@@ -126,3 +127,46 @@ def daemon_summary(d, now: float) -> dict:
         "trace": d.recorder.summary() if d.recorder is not None else None,
         "device_state": d.side.device.state.value, "device_diagnostics": d.side.device.diagnostics(),
     }
+
+
+class StatusWriter:
+    """Writes the latest status record in a thread (only the newest waiting record is kept:
+    a status file says what is true now)."""
+
+    def __init__(self, path: str, log) -> None:
+        import threading
+        self.path, self.log = path, log
+        self._cond = threading.Condition()
+        self._pending: dict | None = None
+        self._closing = False
+        self._warned = False
+        self._thread = threading.Thread(target=self._run, name="status-writer", daemon=True)
+        self._thread.start()
+
+    def put(self, record: dict) -> None:
+        with self._cond:
+            self._pending = record
+            self._cond.notify()
+
+    def close(self, timeout: float = 5.0) -> None:
+        with self._cond:
+            self._closing = True
+            self._cond.notify()
+        self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._pending is None and not self._closing:
+                    self._cond.wait()
+                record, self._pending = self._pending, None
+                closing = self._closing
+            if record is not None:
+                try:
+                    write_json_atomic(self.path, record)
+                except OSError as exc:
+                    if not self._warned:  # said once: the run goes on without it
+                        self._warned = True
+                        self.log.warning("cannot write the status file %s: %s", self.path, exc.strerror or exc)
+            if closing and self._pending is None:
+                return
