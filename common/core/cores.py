@@ -17,11 +17,10 @@ from ..model.dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
 from .messages import MasterState, SlaveErrors
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
-from . import coupling
-from .coupling import HISTORY, clip3
-from .schemes import PortObserver, SchemeSettings
+from .schemes import Scheme, SchemeSettings, clip3, scheme_class
 
 Vec3 = tuple[float, float, float]
+HISTORY: Final = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
 
 
 # read every tick: C statics (compiled, SlaveMode.TRACKING is a lookup in the class's dict)
@@ -59,15 +58,11 @@ class SlaveCore:
                  scheme: SchemeSettings | None = None, torque_limit: Vec3 | None = None) -> None:
         self.model = model
         self.gains = gains
-        self.scheme = scheme or SchemeSettings()
-        self._paper = self.scheme.name == "paper"  # (the scheme is fixed for the core's life)
+        settings = scheme or SchemeSettings()
         self.torque_limit = torque_limit
-        self.observer = PortObserver()
-        self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's v'/v this tick (tdpa)
-        self._r: list[float] | None = None    # tdpa: the reference integrated from v'; wave: x_sd
-        self._f_prev = [0.0, 0.0, 0.0]        # the slave-port force of the last tick (beyond gravity)
-        self._u_f = [0.0, 0.0, 0.0]           # wave: the filtered incoming wave
-        self._v_out: Vec3 = ZERO3             # wave: the wave sent back
+        # the scheme (a plug-in, common.core.schemes): its hooks, its state, its port's observer
+        self.scheme: Scheme = scheme_class(settings.name)(settings, model, torque_limit)
+        self.observer = self.scheme.observer
         self.law = SlaveLaw(model, gains)
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.hold_damping = hold_damping
@@ -116,7 +111,7 @@ class SlaveCore:
             self.stale += 1
             return False
         self.latest = msg
-        self.observer.take_peer(msg.energy)
+        self.scheme.on_peer(msg.energy, msg.wave)
         return True
 
     def link_lost(self, now: float) -> None:
@@ -126,7 +121,7 @@ class SlaveCore:
         the hold torque over ``ramp_s`` (a bounded torque rate), so a burst of loss is no
         torque step.  A limit or fault trip (``trip``) holds at once."""
         self.latest = None
-        self._r = None
+        self.scheme.on_link_lost()
         if self.mode in (SlaveMode.TRACKING, SlaveMode.RESUMING) and self._tau is not None:
             self._soft_from = self._tau
             self._t_soft = now
@@ -164,10 +159,12 @@ class SlaveCore:
         qs, qsd, qsdd = est
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
+        self.observer.observe(q)  # the energy the slave received over the tick that ended
         reason = self._limits_ok(qs, qsd)
         if reason is not None:
             self.trip(reason, now)
         m = self.latest
+        scheme = self.scheme
         if m is None or now < self._tripped_until:
             hold = self._hold_torque(qs, qsd)
             if self._soft_from is not None:
@@ -179,39 +176,35 @@ class SlaveCore:
                     hold = (hold[0] + (1.0 - a) * (f[0] - hold[0]), hold[1] + (1.0 - a) * (f[1] - hold[1]),
                             hold[2] + (1.0 - a) * (f[2] - hold[2]))
             self._tau = hold
+            self._book(hold, qs)
             if m is None:
                 return hold, None
             out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
             self.e = out.e
             self.seq += 1
-            self._r = None
+            scheme.slave_idle()
             return hold, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
-                                            self.observer.energy(), ZERO3)
+                                     self.observer.energy(), ZERO3)
         self.limit_reason = None
         self._event("state", now)
         if self.mode is _TRACKING:
-            if self._paper:
-                out = self.law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
-                tau = out.tau
-                fp, v = self._f_prev, m.qd  # the port's force of the last tick, the master's velocity
-                self.observer.account3(fp[0] * v[0], fp[1] * v[1], fp[2] * v[2], dt)  # observed only
-                g = gravity3(self.model.params.k, qs[1], qs[2])
-                tc = clip3(tau, self.torque_limit)  # what the device applies
-                fp[0], fp[1], fp[2] = tc[0] - g[0], tc[1] - g[1], tc[2] - g[2]
-            elif self.scheme.name == "tdpa":
-                tau, out = coupling.slave_tdpa(self, dt, m, qs, qsd, qsdd)
-            else:
-                tau, out = coupling.slave_wave(self, dt, m, qs, qsd, qsdd)
+            tau, out = scheme.slave_torque(self.law, dt, m, qs, qsd, qsdd, self._ref)
         else:
+            scheme.slave_idle()
             tau, out = self._resume(now, dt, m, qs, qsd, qsdd)
-            fp = self._f_prev
-            fp[0] = fp[1] = fp[2] = 0.0
-            self._v_out = ZERO3
         self._tau = tau
+        self._book(tau, qs)
         self.e = out.e
         self.seq += 1
         return tau, SlaveErrors(self.seq, now, m.seq, out.e, out.ed, out.edd, int(self.mode),
-                                        self.observer.energy(), self._v_out)
+                                self.observer.energy(), scheme.slave_extension())
+
+    def _book(self, tau: Vec3, qs: Vec3) -> None:
+        """The port's force from now to the next reading: what the device applies (its
+        limits) beyond the gravity compensation, in every mode (the books are the device's)."""
+        g = gravity3(self.model.params.k, qs[1], qs[2])
+        tc = clip3(tau, self.torque_limit)
+        self.observer.hold(tc[0] - g[0], tc[1] - g[1], tc[2] - g[2])
 
     def _resume(self, now: float, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
         """Walk a reference from the slave's pose to the master's; blend the torque in.
@@ -260,21 +253,19 @@ class MasterCore:
                  gravity_compensation: str = "thresholded", scheme: SchemeSettings | None = None,
                  torque_limit: Vec3 | None = None) -> None:
         self.law = MasterLaw(model, gains, thresholds, slave_accel, gravity_compensation)
-        self.scheme = scheme or SchemeSettings()
-        self._paper = self.scheme.name == "paper"  # (the scheme is fixed for the core's life)
+        settings = scheme or SchemeSettings()
         self.torque_limit = torque_limit
-        self.observer = PortObserver()
-        self.beta: Vec3 = (1.0, 1.0, 1.0)  # the passivity controller's F'/F this tick (tdpa)
-        # paper with thresholded gravity: N̂ only on the active joints; the others always carry it
-        self._gravity_always = not self._paper or gravity_compensation == "always"
-        self._q_hist: list[Vec3 | None] = [None] * HISTORY
-        self._qd_hist: list[Vec3 | None] = [None] * HISTORY
-        self._v_f = [0.0, 0.0, 0.0]   # wave: the filtered returning wave
+        # the scheme (a plug-in, common.core.schemes): its hooks, its state, its port's observer
+        self.scheme: Scheme = scheme_class(settings.name)(settings, model, torque_limit)
+        self.observer = self.scheme.observer
+        # N̂(θm) at every tick, or (paper, thresholded) only on the joints that feed back
+        self._gravity_always = self.scheme.master_gravity_always(gravity_compensation)
+        # the master's own (q, qd, qdd) by seq: what the slave's answers are matched against
+        self._hist: list[tuple[Vec3, Vec3, Vec3] | None] = [None] * HISTORY
         self._t_prev: float | None = None
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.safety = safety or SafetySettings()
         self.seq = 0
-        self._qdd_hist: list[Vec3 | None] = [None] * HISTORY
         self.latest: SlaveErrors | None = None
         self.stale = 0
         self.unmatched = 0
@@ -313,7 +304,7 @@ class MasterCore:
             self.unmatched += 1
             return False
         self.latest = msg
-        self.observer.take_peer(msg.energy)
+        self.scheme.on_peer(msg.energy, msg.wave)
         self._event("link_up", now)
         return True
 
@@ -326,7 +317,8 @@ class MasterCore:
         dt = now - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = now
         err = self.latest
-        paper = self._paper
+        scheme = self.scheme
+        self.observer.observe(q)  # the energy the master received over the tick that ended
         # N̂(θm): what the torque carries beyond the scheme's coupling (paper, thresholded:
         # none until a joint passes its threshold, so it is not even computed then)
         g = gravity3(self.law.model.params.k, qm[1], qm[2]) if self._gravity_always else ZERO3
@@ -349,37 +341,20 @@ class MasterCore:
             if self._t_link_up == math.inf:
                 self._t_link_up = now
                 self._ramp_from = self._tau  # zero, or what a fade-out had left: no step either way
-            if paper:
-                qdd_then = self._qdd_hist[err.answers % HISTORY] or ZERO3
-                out = self.law.compute(qm, qmd, qdd_then, err.e, err.ed, err.edd)
-                tau, self.e, self.active = out.tau, out.e, out.active
-                act = out.active
-                if not self._gravity_always and (act[0] or act[1] or act[2]):
-                    g = gravity3(self.law.model.params.k, qm[1], qm[2])
-                    g_part = (g[0] if act[0] else 0.0, g[1] if act[1] else 0.0, g[2] if act[2] else 0.0)
-            else:  # (tdpa, wave: g is N̂(θm), always carried)
-                c, self.e = coupling.master_coupling(self, qm, qmd, err, dt)
-                tau = (g[0] + c[0], g[1] + c[1], g[2] + c[2])
-                self.active = (True, True, True)
+            then = self._hist[err.answers % HISTORY] or est
+            cmd = scheme.master_torque(self.law, dt, qm, qmd, g, then, err)
+            tau, g_part, self.e, self.active = cmd.tau, cmd.gravity, cmd.e, cmd.active
             alpha = (now - self._t_link_up) / self.safety.ramp_s
             if alpha < 1.0:
                 a = max(0.0, alpha)
                 f = self._ramp_from
                 tau = (f[0] + a * (tau[0] - f[0]), f[1] + a * (tau[1] - f[1]), f[2] + a * (tau[2] - f[2]))
-        # the observers count what the device can apply (its torque limits); the paper's
-        # scheme is only observed: its torque goes out as eq 25 gives it (the device clips)
-        if paper:  # observed only
-            tc = clip3(tau, self.torque_limit)
-            self.observer.account3((tc[0] - g_part[0]) * qmd[0], (tc[1] - g_part[1]) * qmd[1],
-                                   (tc[2] - g_part[2]) * qmd[2], dt)
-            wave = ZERO3
-        else:
-            tau, wave = coupling.master_passivity(self, clip3(tau, self.torque_limit), g_part, qmd, dt)
+        tau = scheme.master_passivity(tau, g_part, qmd, dt)
+        # the books count what the device applies (its torque limits) beyond the weight carried
+        tc = clip3(tau, self.torque_limit)
+        self.observer.hold(tc[0] - g_part[0], tc[1] - g_part[1], tc[2] - g_part[2])
         self._tau = tau
         self.seq += 1
-        h = self.seq % HISTORY
-        self._qdd_hist[h] = qmdd
-        if not paper:  # tdpa and wave reconstruct the slave's position from these
-            self._q_hist[h] = qm
-            self._qd_hist[h] = qmd
-        return tau, MasterState(self.seq, now, qm, qmd, qmdd, self.observer.energy(), wave)
+        self._hist[self.seq % HISTORY] = est
+        return tau, MasterState(self.seq, now, qm, qmd, qmdd, self.observer.energy(),
+                                scheme.master_extension(tc, g_part, qmd))

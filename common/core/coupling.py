@@ -1,34 +1,31 @@
-"""The couplings of the schemes other than the paper's, at each side, and the master port's
-passivity controller (docs/schemes.md; the observers are ``schemes.PortObserver``).
+"""This package's own bilateral schemes, ``Scheme`` plug-ins (``schemes``), registered by
+its metadata (pyproject.toml, entry-point group ``omni_teleop.schemes``; docs/schemes.md):
 
-Functions of a core (``cores.SlaveCore`` / ``cores.MasterCore``), called from its ``step``
-in TRACKING; they read and update the core's scheme state.
+* ``PaperScheme`` (code 0): eqs 24 and 25 as printed; its observers only watch.
+* ``TdpaScheme`` (code 1): time-domain passivity for a position-position architecture
+  (Hannaford & Ryu 2002; Ryu, Artigas & Preusche, ICRA 2007 and Mechatronics 20, 2010): a
+  PD at the master on the slave's position as it was, the slave tracking a reference
+  integrated from the master's velocity, and at each port a passivity controller on the
+  force the device applies, fed by the observer of the energy the device really receives
+  (``schemes.PortObserver``) and moving the force by at most ``max_step_nm`` a tick.
+* ``WaveScheme`` (code 2): wave variables (Niemeyer & Slotine, IJRR 23(9), 2004), per joint,
+  the incoming waves low-pass filtered and a drift correction that never adds wave energy.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Final
+from typing import ClassVar
 
-from ..model.dynamics import gravity3, mass_and_bias
-from .control import SlaveOutput
+from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
+from .control import MasterLaw, SlaveLaw, SlaveOutput
 from .messages import MasterState, SlaveErrors
-from .schemes import limit_wave, wave_alpha
+from .schemes import (MasterCommand, Scheme, SchemeSettings, clip3, limit_wave, passivity_factor,
+                      wave_alpha)
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-HISTORY: Final = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
-
-
-def clip3(tau: Vec3, limit: Vec3 | None) -> Vec3:
-    if limit is None:
-        return tau
-    t0, t1, t2 = tau
-    l0, l1, l2 = limit
-    if -l0 <= t0 <= l0 and -l1 <= t1 <= l1 and -l2 <= t2 <= l2:  # the usual case, one test per joint
-        return tau
-    return (-l0 if t0 < -l0 else (l0 if t0 > l0 else t0), -l1 if t1 < -l1 else (l1 if t1 > l1 else t1),
-            -l2 if t2 < -l2 else (l2 if t2 > l2 else t2))
+ALL: tuple[bool, bool, bool] = (True, True, True)
 
 
 def slave_errors_against(m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3, tau: Vec3) -> SlaveOutput:
@@ -39,125 +36,187 @@ def slave_errors_against(m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3, tau: V
                        (m.qdd[0] - qsdd[0], m.qdd[1] - qsdd[1], m.qdd[2] - qsdd[2]))
 
 
-def slave_tdpa(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
-    """Admittance passivity controller on the reference velocity (Artigas et al. 2010):
-    v = theta_m' (+ drift compensation), v' = beta v with beta the most that keeps the
-    slave port's observer >= 0, r integrated from v', eq 24 tracking (r, v', beta theta_m'')."""
-    st = core.scheme.tdpa
-    if core._r is None:
-        core._r = list(core._ref) if core._ref is not None else list(qs)
-    r, f, obs = core._r, core._f_prev, core.observer
-    vp = [0.0, 0.0, 0.0]
-    beta = [1.0, 1.0, 1.0]
-    for i in range(3):
-        v = m.qd[i]
-        if st.drift_compensation:
-            dc = st.drift_gain * (m.q[i] - r[i])
-            lim = st.drift_max_speed
-            v += lim if dc > lim else (-lim if dc < -lim else dc)
-        b = obs.scale(i, f[i] * v, dt) if st.passivity_control else 1.0
-        beta[i] = b
-        vp[i] = b * v
-        obs.account(i, f[i] * vp[i], dt)
-        r[i] += vp[i] * dt
-    core.beta = (beta[0], beta[1], beta[2])
-    acc = (beta[0] * m.qdd[0], beta[1] * m.qdd[1], beta[2] * m.qdd[2])
-    tau = clip3(core.law.compute((r[0], r[1], r[2]), (vp[0], vp[1], vp[2]), acc, qs, qsd, qsdd).tau,
-                core.torque_limit)
-    g = gravity3(core.model.params.k, qs[1], qs[2])
-    f[0], f[1], f[2] = tau[0] - g[0], tau[1] - g[1], tau[2] - g[2]
-    return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
+def slave_position(then: tuple[Vec3, Vec3, Vec3], err: SlaveErrors, qm: Vec3) -> Vec3:
+    """e_m = theta_s - theta_m with theta_s = theta_m[answered] - e_s (position-position)."""
+    qa = then[0]
+    return (qa[0] - err.e[0] - qm[0], qa[1] - err.e[1] - qm[1], qa[2] - err.e[2] - qm[2])
 
 
-def slave_wave(core, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3):
-    """Wave variables at the slave (Niemeyer & Slotine 2004), per joint: the incoming wave
-    u low-pass filtered, corrected towards the master's position without ever gaining
-    energy (|u'| <= |u|), then x_sd' = (sqrt(2b) u' - F)/b with F the joint PD of the
-    slave on (x_sd, x_sd'), solved together; v = (F - b x_sd')/sqrt(2b) goes back."""
-    st = core.scheme.wave
-    k = core.model.params.k
-    if core._r is None:
-        core._r = list(core._ref) if core._ref is not None else list(qs)
-        core._u_f = [0.0, 0.0, 0.0]  # a filter at rest: it can only take energy out
-    x, uf, obs = core._r, core._u_f, core.observer
-    mb = mass_and_bias(k, qs[1], qs[2], 0.0, 0.0, 0.0, core.model.coriolis_form == "printed")
-    mdiag = (mb[0], mb[3], mb[5])
-    g = (mb[6], mb[7], mb[8])  # at zero velocity, the bias is gravity
-    a = wave_alpha(st.filter_hz, dt)
-    kp, kd = core.gains.kp, core.gains.kd
-    tau = [0.0, 0.0, 0.0]
-    v_out = [0.0, 0.0, 0.0]
-    lim = core.torque_limit
-    for i in range(3):
-        b = st.impedance[i]
-        rb = math.sqrt(2.0 * b)
-        uf[i] += a * (m.wave[i] - uf[i])
-        u = uf[i]
-        if st.drift_correction:
-            u = limit_wave(u + st.drift_gain * (m.q[i] - x[i]) * math.sqrt(b / 2.0), uf[i])
-        ks, bs = mdiag[i] * kp[i], mdiag[i] * kd[i]
-        ep = x[i] - qs[i]
-        xd = (rb * u - ks * ep + bs * qsd[i]) / (b + bs)
-        f = ks * ep + bs * (xd - qsd[i])
-        t = g[i] + f
-        if lim is not None and abs(t) > lim[i]:
-            t = lim[i] if t > 0 else -lim[i]
-            f = t - g[i]
-            xd = (rb * u - f) / b
-        tau[i] = t
-        v_out[i] = (f - b * xd) / rb
-        obs.account(i, f * xd, dt)
-        x[i] += xd * dt
-    core._v_out = (v_out[0], v_out[1], v_out[2])
-    out = (tau[0], tau[1], tau[2])
-    return out, slave_errors_against(m, qs, qsd, qsdd, out)
+class PaperScheme(Scheme):
+    """Eqs 24 and 25 as printed (docs/control.md)."""
+
+    name: ClassVar[str] = "paper"
+    code: ClassVar[int] = 0
+    max_extension: ClassVar[float] = 0.0
+
+    def master_gravity_always(self, gravity_compensation: str) -> bool:
+        return gravity_compensation == "always"
+
+    def master_torque(self, law: MasterLaw, dt: float, qm: Vec3, qmd: Vec3, g: Vec3,
+                      then: tuple[Vec3, Vec3, Vec3], err: SlaveErrors) -> MasterCommand:
+        out = law.compute(qm, qmd, then[2], err.e, err.ed, err.edd)
+        act = out.active
+        if law.gravity_compensation != "always" and (act[0] or act[1] or act[2]):
+            n = gravity3(self.k, qm[1], qm[2])  # N̂ only on the joints eq 25 switches on
+            g = (n[0] if act[0] else 0.0, n[1] if act[1] else 0.0, n[2] if act[2] else 0.0)
+        return MasterCommand(out.tau, g, out.e, act)
+
+    def slave_torque(self, law: SlaveLaw, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3,
+                     start: list[float] | None) -> tuple[Vec3, SlaveOutput]:
+        out = law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+        return out.tau, out
 
 
-def master_coupling(core, qm: Vec3, qmd: Vec3, err: SlaveErrors, dt: float) -> tuple[Vec3, Vec3]:
-    """The torque of a scheme other than the paper's beyond gravity, and e_m."""
-    k = core.law.model.params.k
-    if core.scheme.name == "tdpa":
-        # position-position: a PD on the slave's position as it was, theta_s = theta_m[answered] - e_s
-        qa = core._q_hist[err.answers % HISTORY] or qm
-        qda = core._qd_hist[err.answers % HISTORY] or qmd
-        em = tuple(qa[i] - err.e[i] - qm[i] for i in range(3))
-        emd = tuple(qda[i] - err.ed[i] - qmd[i] for i in range(3))
-        kp, kd = core.law.gains.kp, core.law.gains.kd
-        u = [kp[i] * em[i] + kd[i] * emd[i] for i in range(3)]
-        m11, m12, m13, m22, m23, m33 = mass_and_bias(k, qm[1], qm[2], 0.0, 0.0, 0.0, False)[:6]
-        return ((m11 * u[0] + m12 * u[1] + m13 * u[2], m12 * u[0] + m22 * u[1] + m23 * u[2],
-                 m13 * u[0] + m23 * u[1] + m33 * u[2]), em)  # type: ignore[return-value]
-    # wave: F_m = b theta_m' + sqrt(2b) v, the feedback -F_m
-    st = core.scheme.wave
-    a = wave_alpha(st.filter_hz, dt)
-    vf = core._v_f
-    out = [0.0, 0.0, 0.0]
-    for i in range(3):
-        vf[i] += a * (err.wave[i] - vf[i])
-        b = st.impedance[i]
-        out[i] = -(b * qmd[i] + math.sqrt(2.0 * b) * vf[i])
-    qa = core._q_hist[err.answers % HISTORY] or qm
-    return (out[0], out[1], out[2]), (qa[0] - err.e[0] - qm[0], qa[1] - err.e[1] - qm[1], qa[2] - err.e[2] - qm[2])
+class TdpaScheme(Scheme):
+    """Position-position with a passivity controller at each port (the module's docstring)."""
+
+    name: ClassVar[str] = "tdpa"
+    code: ClassVar[int] = 1
+    max_extension: ClassVar[float] = 0.0
+
+    def __init__(self, settings: SchemeSettings, model: PhantomOmni, torque_limit: Vec3 | None) -> None:
+        super().__init__(settings, model, torque_limit)
+        self.r: list[float] | None = None  # the slave's reference, integrated from beta * v
+
+    def slave_idle(self) -> None:
+        self.r = None
+
+    def _controlled(self, tau: Vec3, gravity: Vec3, velocity: Vec3) -> Vec3:
+        """The port's force tau - gravity scaled joint by joint by ``passivity_factor``, its
+        power predicted with the estimated velocity, its change bounded per tick."""
+        st = self.settings.tdpa
+        if not st.passivity_control:
+            return tau
+        obs, beta, out = self.observer, self.beta, [0.0, 0.0, 0.0]
+        for i in range(3):
+            f = tau[i] - gravity[i]
+            step = st.max_step_nm / abs(f) if abs(f) > st.max_step_nm else 1.0
+            b = passivity_factor(obs.w(i), st.reserve_j, f, velocity[i], st.sure_speed, beta[i], step)
+            beta[i] = b
+            out[i] = gravity[i] + b * f
+        return (out[0], out[1], out[2])
+
+    def master_torque(self, law: MasterLaw, dt: float, qm: Vec3, qmd: Vec3, g: Vec3,
+                      then: tuple[Vec3, Vec3, Vec3], err: SlaveErrors) -> MasterCommand:
+        em = slave_position(then, err, qm)
+        qda = then[1]
+        emd = (qda[0] - err.ed[0] - qmd[0], qda[1] - err.ed[1] - qmd[1], qda[2] - err.ed[2] - qmd[2])
+        kp, kd = law.gains.kp, law.gains.kd
+        u0, u1, u2 = (kp[0] * em[0] + kd[0] * emd[0], kp[1] * em[1] + kd[1] * emd[1], kp[2] * em[2] + kd[2] * emd[2])
+        m11, m12, m13, m22, m23, m33 = mass_and_bias(self.k, qm[1], qm[2], 0.0, 0.0, 0.0, False)[:6]
+        return MasterCommand((g[0] + m11 * u0 + m12 * u1 + m13 * u2, g[1] + m12 * u0 + m22 * u1 + m23 * u2,
+                              g[2] + m13 * u0 + m23 * u1 + m33 * u2), g, em, ALL)
+
+    def master_passivity(self, tau: Vec3, gravity: Vec3, qmd: Vec3, dt: float) -> Vec3:
+        return self._controlled(clip3(tau, self.torque_limit), gravity, qmd)
+
+    def slave_torque(self, law: SlaveLaw, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3,
+                     start: list[float] | None) -> tuple[Vec3, SlaveOutput]:
+        """v = theta_m' (+ drift compensation) scaled by the port's factor of the last tick,
+        so the reference waits while the force is held back; r integrated from it; eq 24 on
+        (r, v', beta theta_m''); then the port's controller on the force."""
+        st = self.settings.tdpa
+        if self.r is None:
+            self.r = list(start) if start is not None else list(qs)
+        r, beta = self.r, self.beta
+        vp = [0.0, 0.0, 0.0]
+        for i in range(3):
+            v = m.qd[i]
+            if st.drift_compensation:
+                dc = st.drift_gain * (m.q[i] - r[i])
+                lim = st.drift_max_speed
+                v += lim if dc > lim else (-lim if dc < -lim else dc)
+            vp[i] = beta[i] * v
+            r[i] += vp[i] * dt
+        acc = (beta[0] * m.qdd[0], beta[1] * m.qdd[1], beta[2] * m.qdd[2])
+        tau = clip3(law.compute((r[0], r[1], r[2]), (vp[0], vp[1], vp[2]), acc, qs, qsd, qsdd).tau,
+                    self.torque_limit)
+        tau = self._controlled(tau, gravity3(self.k, qs[1], qs[2]), qsd)
+        return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
 
 
-def master_passivity(core, tau: Vec3, g_part: Vec3, qmd: Vec3, dt: float) -> tuple[Vec3, Vec3]:
-    """The master port's observer on the torque beyond gravity; for tdpa the impedance
-    passivity controller scales that torque by F'/F in [0, 1] first.  For wave, the
-    forward wave u_m = (F_m + b theta_m')/sqrt(2b) of the effort F_m actually applied."""
-    obs = core.observer
-    name = core.scheme.name
-    net = [tau[0] - g_part[0], tau[1] - g_part[1], tau[2] - g_part[2]]
-    beta = [1.0, 1.0, 1.0]
-    for i in range(3):
-        if name == "tdpa" and core.scheme.tdpa.passivity_control:
-            beta[i] = b = obs.scale(i, net[i] * qmd[i], dt)
-            net[i] *= b
-        obs.account(i, net[i] * qmd[i], dt)
-    core.beta = (beta[0], beta[1], beta[2])
-    wave = ZERO3
-    if name == "wave":
-        imp = core.scheme.wave.impedance
-        wave = tuple((-net[i] + imp[i] * qmd[i]) / math.sqrt(2.0 * imp[i]) for i in range(3))  # type: ignore
-    if name != "tdpa":
-        return tau, wave
-    return (g_part[0] + net[0], g_part[1] + net[1], g_part[2] + net[2]), wave
+class WaveScheme(Scheme):
+    """Wave variables: u = (F + b v)/sqrt(2b) forward, v = (F - b v)/sqrt(2b) back."""
+
+    name: ClassVar[str] = "wave"
+    code: ClassVar[int] = 2
+    max_extension: ClassVar[float] = 1.0e3  # sqrt(W): far above any b, F, v of a Phantom Omni
+
+    def __init__(self, settings: SchemeSettings, model: PhantomOmni, torque_limit: Vec3 | None) -> None:
+        super().__init__(settings, model, torque_limit)
+        self.x: list[float] | None = None   # the slave's x_sd
+        self.u_f = [0.0, 0.0, 0.0]          # the slave's filtered incoming wave
+        self.v_f = [0.0, 0.0, 0.0]          # the master's filtered returning wave
+        self.v_out: Vec3 = ZERO3            # the wave the slave sends back
+
+    def slave_idle(self) -> None:
+        self.x = None
+        self.v_out = ZERO3
+
+    def master_torque(self, law: MasterLaw, dt: float, qm: Vec3, qmd: Vec3, g: Vec3,
+                      then: tuple[Vec3, Vec3, Vec3], err: SlaveErrors) -> MasterCommand:
+        """F_m = b theta_m' + sqrt(2b) v, the feedback -F_m."""
+        st = self.settings.wave
+        a = wave_alpha(st.filter_hz, dt)
+        vf = self.v_f
+        out = [0.0, 0.0, 0.0]
+        for i in range(3):
+            vf[i] += a * (err.wave[i] - vf[i])
+            b = st.impedance[i]
+            out[i] = g[i] - (b * qmd[i] + math.sqrt(2.0 * b) * vf[i])
+        return MasterCommand((out[0], out[1], out[2]), g, slave_position(then, err, qm), ALL)
+
+    def master_passivity(self, tau: Vec3, gravity: Vec3, qmd: Vec3, dt: float) -> Vec3:
+        return clip3(tau, self.torque_limit)  # (the wave sent is that of the effort applied)
+
+    def master_extension(self, tau: Vec3, gravity: Vec3, qmd: Vec3) -> Vec3:
+        """u_m = (F_m + b theta_m')/sqrt(2b) of the effort F_m actually applied."""
+        imp = self.settings.wave.impedance
+        return ((-(tau[0] - gravity[0]) + imp[0] * qmd[0]) / math.sqrt(2.0 * imp[0]),
+                (-(tau[1] - gravity[1]) + imp[1] * qmd[1]) / math.sqrt(2.0 * imp[1]),
+                (-(tau[2] - gravity[2]) + imp[2] * qmd[2]) / math.sqrt(2.0 * imp[2]))
+
+    def slave_torque(self, law: SlaveLaw, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3,
+                     start: list[float] | None) -> tuple[Vec3, SlaveOutput]:
+        """The incoming wave u low-pass filtered, corrected towards the master's position
+        without ever gaining energy (|u'| <= |u|), then x_sd' = (sqrt(2b) u' - F)/b with F
+        the joint PD of the slave on (x_sd, x_sd'), solved together; v = (F - b x_sd')/sqrt(2b)
+        goes back."""
+        st = self.settings.wave
+        if self.x is None:
+            self.x = list(start) if start is not None else list(qs)
+            self.u_f = [0.0, 0.0, 0.0]  # a filter at rest: it can only take energy out
+        x, uf = self.x, self.u_f
+        mb = mass_and_bias(self.k, qs[1], qs[2], 0.0, 0.0, 0.0, self.model.coriolis_form == "printed")
+        mdiag = (mb[0], mb[3], mb[5])
+        g = (mb[6], mb[7], mb[8])  # at zero velocity, the bias is gravity
+        a = wave_alpha(st.filter_hz, dt)
+        kp, kd = law.gains.kp, law.gains.kd
+        tau = [0.0, 0.0, 0.0]
+        v_out = [0.0, 0.0, 0.0]
+        lim = self.torque_limit
+        for i in range(3):
+            b = st.impedance[i]
+            rb = math.sqrt(2.0 * b)
+            uf[i] += a * (m.wave[i] - uf[i])
+            u = uf[i]
+            if st.drift_correction:
+                u = limit_wave(u + st.drift_gain * (m.q[i] - x[i]) * math.sqrt(b / 2.0), uf[i])
+            ks, bs = mdiag[i] * kp[i], mdiag[i] * kd[i]
+            ep = x[i] - qs[i]
+            xd = (rb * u - ks * ep + bs * qsd[i]) / (b + bs)
+            f = ks * ep + bs * (xd - qsd[i])
+            t = g[i] + f
+            if lim is not None and abs(t) > lim[i]:
+                t = lim[i] if t > 0 else -lim[i]
+                f = t - g[i]
+                xd = (rb * u - f) / b
+            tau[i] = t
+            v_out[i] = (f - b * xd) / rb
+            x[i] += xd * dt
+        self.v_out = (v_out[0], v_out[1], v_out[2])
+        out = (tau[0], tau[1], tau[2])
+        return out, slave_errors_against(m, qs, qsd, qsdd, out)
+
+    def slave_extension(self) -> Vec3:
+        return self.v_out

@@ -16,7 +16,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..core.schemes import SCHEMES
+from ..core.schemes import scheme_names
 from .trace_writer import TraceWriter
 
 log = logging.getLogger("teleop.experiment")
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--master-config", default="config/master.yaml")
     p.add_argument("--slave-config", default="config/slave.yaml")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--scheme", choices=SCHEMES, help="bilateral scheme for both sides, over control.scheme")
+    p.add_argument("--scheme", choices=scheme_names(), help="bilateral scheme for both sides, over control.scheme")
     p.add_argument("--ports", default="47001,47002", help="realtime mode: master,slave UDP ports on loopback")
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
     p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "

@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..core.schemes import SCHEMES
+from ..core.schemes import scheme_names
 from ..settings.reader import EXIT_CONFIG, ConfigError, output_dir
 
 
@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/study")
     p.add_argument("--delays", default=None,
                    help="delays each way, ms: two (default 0,500); with --schemes any number (default 0,100,250,500,1000)")
-    p.add_argument("--scheme", choices=SCHEMES, help="the scheme of both sides for the two-delay study (over control.scheme)")
+    p.add_argument("--scheme", choices=scheme_names(), help="the scheme of both sides for the two-delay study (over control.scheme)")
     p.add_argument("--schemes", help="compare these schemes (comma list of paper,tdpa,wave) at every delay, on "
                    "every --scenarios, virtual: DIR/compare.md with figures")
     p.add_argument("--scenarios", help="with --schemes: comma list of scenario files (default: --scenario)")
@@ -244,9 +244,9 @@ def _output_dir(path: str) -> Path | None:
 def _compare(args) -> int:
     from .compare import run_compare
     schemes = [x.strip() for x in args.schemes.split(",") if x.strip()]
-    bad = [x for x in schemes if x not in SCHEMES]
+    bad = [x for x in schemes if x not in scheme_names()]
     if bad or not schemes:
-        print(f"teleop-study: --schemes: unknown {bad or args.schemes!r}; known: {', '.join(SCHEMES)}", file=sys.stderr)
+        print(f"teleop-study: --schemes: unknown {bad or args.schemes!r}; known: {', '.join(scheme_names())}", file=sys.stderr)
         return EXIT_CONFIG
     try:
         delays = [float(x) for x in (args.delays or "0,100,250,500,1000").split(",")]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from .network import NetSettings, is_loopback, read_net
 from .reader import ConfigError, Section
 from .scenario import Scenario, load_scenario
-from ..core.schemes import SCHEMES
+from ..core.schemes import scheme_names
 from .side import SideConfig, load_side_config
 
 
@@ -68,7 +68,7 @@ def build_parser(role: str) -> argparse.ArgumentParser:
                    help="SCHED_FIFO priority 1-99 of the control loop where allowed (default 50); 0: ordinary scheduling")
     p.add_argument("--insecure", action="store_true", default=None,
                    help="allow a non-loopback address without a key (datagrams unauthenticated)")
-    p.add_argument("--scheme", choices=SCHEMES,
+    p.add_argument("--scheme", choices=scheme_names(),
                    help="bilateral scheme, over control.scheme: paper | tdpa | wave (both sides must agree)")
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
     p.add_argument("--record", help="per-tick trace: CSV, or MCAP with ROS 2 messages when PATH ends in .mcap")

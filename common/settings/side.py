@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.control import Gains, Thresholds
-from ..core.schemes import SCHEMES, SchemeSettings, TdpaSettings, WaveSettings
+from ..core.schemes import SchemeSettings, scheme_names, TdpaSettings, WaveSettings
 from ..hal.device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT
 from ..model.dynamics import OmniParameters, PhantomOmni
 from .reader import ConfigError, Section, load_yaml
@@ -102,7 +102,7 @@ def _check_gains(path, model: PhantomOmni, kp, kd, torque_limit) -> None:
 
 
 def _read_scheme(ctl: Section, name: str | None) -> SchemeSettings:
-    chosen = ctl.string("scheme", "paper", choices=SCHEMES)
+    chosen = ctl.string("scheme", "paper", choices=scheme_names())
     td, T = ctl.section("tdpa"), TdpaSettings()  # the defaults are the settings classes' own
     tdpa = TdpaSettings(passivity_control=td.boolean("passivity_control", T.passivity_control),
                         drift_compensation=td.boolean("drift_compensation", T.drift_compensation),
