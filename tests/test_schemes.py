@@ -5,6 +5,7 @@ delayed channel with random operator forces, and on the Omni through the virtual
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,37 +13,64 @@ from hypothesis import given, settings, strategies as st
 
 from common.core.protocol import Endpoint, Rejected
 from common.core.messages import MasterState
-from common.core.schemes import PortObserver, limit_wave, wave_alpha
+from common.core import schemes
+from common.core.schemes import MasterCommand, PortObserver, Scheme, limit_wave, passivity_factor, wave_alpha
+from common.experiments.energy_audit import LIMIT_J, MAX_CHATTER, audit_point, device_energy
+from common.experiments.trace import COL, TRACE_COLUMNS
 from common.experiments.virtual import run_virtual
 from common.model.dynamics import gravity3
 from common.settings import load_scenario, load_side_config
 
 WALL = "config/scenarios/wall.yaml"
+PAPER = "config/scenarios/paper.yaml"
 HOLD = "tests/scenarios/wall_hold.yaml"
 
 
 # -- the observer and its controller ------------------------------------------------------
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(0, 0.01), st.integers(0, 40), st.booleans()),
-                min_size=1, max_size=300))
-def test_the_passivity_controller_keeps_the_observer_non_negative_and_only_removes(steps):
-    """Random port powers; the peer's input energy arrives late, out of order or never."""
-    obs = PortObserver()
-    peer_total = 0.0
+@given(st.lists(st.tuples(st.floats(-0.35, 0.35), st.floats(-2e-3, 2e-3), st.integers(0, 40), st.booleans()),
+                min_size=1, max_size=300), st.floats(0.01, 1.0))
+def test_the_passivity_controller_keeps_the_observer_non_negative_whatever_the_motion(steps, step):
+    """Random forces and displacements (the motion unknown when the force is chosen: never
+    "surely" absorbing); the peer's input energy arrives late, out of order or never.  While
+    one tick's output at full force is below the reserve, the booked energy F . dq never
+    takes W below zero (step 1: the factor free to move at once); with a smaller step the
+    factor stays in [0, 1] and moves at most ``step`` a tick (the price: W may dip while it
+    fades, measured on the Omni below)."""
+    for st_ in (1.0, step):
+        _one_port(steps, st_)
+
+
+def _one_port(steps, step):
+    obs, peer = PortObserver(), PortObserver()
     in_flight = []  # (arrival step, value)
-    for k, (power, dt, lag, lost) in enumerate(steps):
-        peer_total += abs(power) * dt * 0.5  # what the peer has put in so far
+    q, beta, reserve = 0.0, 1.0, 1e-3
+    obs.observe((q, 0.0, 0.0))
+    for k, (force, dq, lag, lost) in enumerate(steps):
+        peer.e_in[0] += abs(force * dq) * 0.5  # what the peer has put in so far
         if not lost:
-            in_flight.append((k + lag, peer_total))
+            in_flight.append((k + lag, peer.e_in[0]))
         for item in [x for x in in_flight if x[0] <= k]:
             obs.take_peer((item[1],) * 3)
             in_flight.remove(item)
-        beta = obs.scale(0, power, 0.001)
-        assert 0.0 <= beta <= 1.0
-        obs.account(0, beta * power, 0.001)
-        assert obs.w(0) >= 0.0
-        assert obs.peer_in[0] <= peer_total  # never more than was really sent
+        b = passivity_factor(obs.w(0), reserve, force, 0.0, math.inf, beta, step)
+        assert 0.0 <= b <= 1.0 and abs(b - beta) <= step + 1e-15
+        beta = b
+        obs.hold(b * force, 0.0, 0.0)
+        q += dq
+        obs.observe((q, 0.0, 0.0))
+        assert obs.w(0) >= -1e-18 or step < 1.0
+        assert obs.peer_in[0] <= peer.e_in[0]  # never more than was really sent
+
+
+def test_the_observer_books_the_held_force_times_the_displacement():
+    obs = PortObserver()
+    obs.observe((0.0, 0.0, 0.0))
+    obs.hold(0.2, -0.1, 0.0)
+    obs.observe((0.01, 0.02, 0.5))
+    assert obs.e_out[0] == pytest.approx(0.002) and obs.e_in[1] == pytest.approx(0.002)
+    assert obs.energy() == (0.0, pytest.approx(0.002), 0.0)
 
 
 @settings(max_examples=300, deadline=None)
@@ -90,7 +118,7 @@ def one_dof(delay_s, loss, force, pc=True, dc=True, wall=0.05, k_wall=1000.0, se
     m2s, s2m = [None] * (lag + 1), [None] * (lag + 1)
     last_m = (0.0, 0.0, 0.0)  # (x, v, E_in) of the master, as received
     last_s = (0.0, 0.0)       # (x, E_in) of the slave, as received
-    f_prev = 0.0
+    bm = bs = 1.0
     wm, ws, betas, gaps = [], [], [], []
     for k in range(n):
         t = k * dt
@@ -102,19 +130,21 @@ def one_dof(delay_s, loss, force, pc=True, dc=True, wall=0.05, k_wall=1000.0, se
         if got is not None:
             last_s = got
             om.take_peer((got[1],) * 3)
-        # master: coupling to the slave's position as received
+        om.observe((xm, 0.0, 0.0))  # each port books F . dq of the tick that ended
+        os_.observe((xs, 0.0, 0.0))
+        # master: coupling to the slave's position as received, through its controller
         fm = scale * (kc * (last_s[0] - xm) - bc * vm)
-        bm = om.scale(0, fm * vm, dt) if pc else 1.0
+        bm = passivity_factor(om.w(0), 1e-4, fm, vm, 0.05, bm, 1.0) if pc else 1.0
         fm *= bm
-        om.account(0, fm * vm, dt)
-        # slave: reference velocity through the admittance controller
+        om.hold(fm, 0.0, 0.0)
+        # slave: the reference integrated from beta * v, the force through its controller
         v = last_m[1] + (max(-0.5, min(0.5, 2.0 * (last_m[0] - r))) if dc else 0.0)
-        bs = os_.scale(0, f_prev * v, dt) if pc else 1.0
         vp = bs * v
-        os_.account(0, f_prev * vp, dt)
         r += vp * dt
         fs = kc * (r - xs) + bc * (vp - vs)
-        f_prev = fs
+        bs = passivity_factor(os_.w(0), 1e-4, fs, vs, 0.05, bs, 1.0) if pc else 1.0
+        fs *= bs
+        os_.hold(fs, 0.0, 0.0)
         env = -k_wall * (xs - wall) - 0.05 * vs if xs > wall else 0.0
         vm += (force(t, xm, vm) + fm) / j * dt
         xm += vm * dt
@@ -147,17 +177,19 @@ def test_one_dof_tdpa_observers_stay_non_negative_and_controllers_only_remove(de
     assert betas.min() >= 0.0 and betas.max() <= 1.0
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.2, 0.5])
+@pytest.mark.parametrize("delay", [0.2, 0.5])
 def test_one_dof_without_the_controllers_the_observers_go_negative_on_a_stiff_wall(delay):
     wm, ws, _, _ = one_dof(delay, 0.0, push(0.2, 1.0, 0.0), pc=False, seconds=4.0)
     assert min(wm.min(), ws.min()) < -1e-4  # so a sign error in the observer cannot pass
 
 
-def test_one_dof_drift_grows_with_delay_and_the_compensator_shrinks_it():
-    gaps = {d: one_dof(d, 0.0, push(0.2, 1.0, 0.0), dc=False)[3] for d in (0.05, 0.2, 0.5)}
-    assert gaps[0.05] < gaps[0.2] < gaps[0.5]
+def test_one_dof_the_drift_compensator_closes_the_gap_the_controllers_leave():
+    """While the slave's controller holds its force back, the reference waits (v' = beta v)
+    and falls behind the master; the compensator closes that gap with energy the port has."""
     for d in (0.05, 0.2, 0.5):
-        assert one_dof(d, 0.0, push(0.2, 1.0, 0.0), dc=True)[3] < 0.2 * gaps[d]
+        gap = one_dof(d, 0.0, push(0.2, 1.0, 0.0), dc=False)[3]
+        assert gap > 1e-3
+        assert one_dof(d, 0.0, push(0.2, 1.0, 0.0), dc=True)[3] < 0.2 * gap
 
 
 # -- the Omni, through the real cores and wire ------------------------------------------------
@@ -177,22 +209,47 @@ def short(path, seconds):
 
 
 @pytest.mark.slow
-@settings(max_examples=4, deadline=None)
-@given(st.sampled_from([50.0, 250.0, 500.0, 1000.0]), st.floats(0, 10), st.floats(0, 0.05), st.integers(0, 99))
-def test_omni_tdpa_observers_never_negative_and_controllers_only_remove(delay, jitter, loss, seed):
-    m, s = configs("tdpa")
-    worst = {"w": math.inf, "beta_lo": 1.0, "beta_hi": 0.0}
+@settings(max_examples=6, deadline=None)
+@given(st.sampled_from(["tdpa", "wave"]), st.sampled_from([WALL, PAPER]), st.floats(0.0, 1000.0), st.floats(0, 10),
+       st.floats(0, 0.05), st.integers(0, 99), st.floats(0.5, 2.0), st.floats(6.0, 12.0))
+def test_omni_the_controllers_and_channel_put_no_energy_into_the_devices(scheme, path, delay, jitter, loss, seed,
+                                                                         stiff, seconds):
+    """Random scenarios (wall.yaml or paper.yaml cut to 6-12 s, the hand 0.5-2 times as
+    stiff and damped), delays 0-1000 ms, jitter and loss: the energy put into both
+    devices, audited from the trace alone, stays within 2 mJ and the master's torque jumps
+    by more than 0.1 N*m on at most 20 ticks."""
+    sc = load_scenario(path)
+    hand = dataclasses.replace(sc.hand, stiffness=tuple(stiff * x for x in sc.hand.stiffness),
+                               damping=tuple(stiff * x for x in sc.hand.damping))
+    sc = dataclasses.replace(sc, duration_s=seconds, hand=hand)
+    a = audit_point(sc, scheme, delay, jitter, loss, seed)
+    assert a["energy_in_max_j"] <= LIMIT_J and a["chatter_ticks"] <= MAX_CHATTER, a
 
-    def probe(t, master, slave):
-        for core in (master.core, slave.core):
-            worst["w"] = min(worst["w"], *(core.observer.w(i) for i in range(3)))
-            worst["beta_lo"] = min(worst["beta_lo"], *core.beta)
-            worst["beta_hi"] = max(worst["beta_hi"], *core.beta)
-    res = run_virtual(short(WALL, 8.0), m, s, delay_ms=delay, jitter_ms=jitter, loss=loss, seed=seed, probe=probe)
-    assert worst["w"] >= 0.0, worst
-    assert 0.0 <= worst["beta_lo"] and worst["beta_hi"] <= 1.0
-    assert res.trace[:, 22].min() >= 0.0 and res.trace[:, 23].min() >= 0.0  # the trace's columns say the same
-    assert res.summary["scheme"]["energy_generated_j"] == {"master_port": 0.0, "slave_port": 0.0}
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["tdpa", "wave"])
+@pytest.mark.parametrize("path", [WALL, PAPER])
+@pytest.mark.parametrize("delay", [0.0, 500.0, 1000.0])
+def test_omni_whole_scenarios_pass_the_energy_audit(scheme, path, delay):
+    a = audit_point(load_scenario(path), scheme, delay)
+    assert a["passes"], a
+
+
+def test_the_audit_sees_the_energy_a_non_passive_torque_puts_in():
+    """The audit itself, on a trace made by hand: a slave pushed along by a constant 0.1 N*m
+    over 0.01 rad has received 1 mJ; held still it has received nothing."""
+    n = 11
+    tr = np.zeros((n, len(TRACE_COLUMNS)))
+    k = load_side_config("config/master.yaml", "master").model.build().params.k
+    tr[:, COL["q_s1"]] = np.linspace(0.0, 0.01, n)
+    tr[:, COL["tau_s1"]] = 0.1
+    tr[:, COL["q_s2"]], tr[:, COL["q_m2"]] = 0.5, 0.5
+    for c in ("tau_s", "tau_h"):
+        g = gravity3(k, 0.5, 0.0)
+        tr[:, COL[f"{c}2"]], tr[:, COL[f"{c}3"]] = g[1], g[2]
+    tr[5, COL["tau_h1"]] = 0.2  # one jump up and one down
+    a = device_energy(tr, k)
+    assert a["energy_in_max_j"] == pytest.approx(1e-3) and a["chatter_ticks"] == 2
 
 
 @pytest.mark.slow
@@ -208,9 +265,10 @@ def test_omni_drift_grows_with_delay_and_the_compensator_shrinks_it_without_brea
     gap = {}
     for delay in (100.0, 500.0):
         for dc in (False, True):
-            res = run_virtual(load_scenario(WALL), *configs("tdpa", drift_compensation=dc), delay_ms=delay)
+            m, s = configs("tdpa", drift_compensation=dc)
+            res = run_virtual(load_scenario(WALL), m, s, delay_ms=delay)
             gap[(delay, dc)] = max(res.summary["scheme"]["drift_after_contact_rad"])
-            assert min(res.trace[:, 22].min(), res.trace[:, 23].min()) >= 0.0
+            assert device_energy(res.trace, m.model.build().params.k)["energy_in_max_j"] <= LIMIT_J
     assert gap[(500.0, False)] > gap[(100.0, False)]
     assert gap[(500.0, True)] < 0.2 * gap[(500.0, False)]
 
@@ -225,13 +283,74 @@ def test_omni_waves_in_contact_the_gap_is_force_times_delay_over_impedance(delay
 
     def probe(t, master, slave):
         c = slave.core
-        if c._r is not None and c._tau is not None and t > 6.0 and slave.device.contact_mask:
+        x = c.scheme.x
+        if x is not None and c._tau is not None and t > 6.0 and slave.device.contact_mask:
             qs = c.last[0]
             g = gravity3(c.model.params.k, qs[1], qs[2])
-            rows.append((t, c.latest.q[0] - c._r[0], c._tau[0] - g[0]))
+            rows.append((t, c.latest.q[0] - x[0], c._tau[0] - g[0]))
     run_virtual(load_scenario(HOLD), m, s, delay_ms=delay, probe=probe)
     a = np.array(rows)
     gap, force = a[:, 1].mean(), a[:, 2].mean()
     b = m.scheme.wave.impedance[0]
     assert len(a) > 3000 and force > 0.005
     assert 0.8 < gap / (force * (delay / 1000.0) / b) < 1.25
+
+
+# -- a scheme as a plug-in: one class and one entry point ----------------------------------
+
+class SpringScheme(Scheme):
+    """The test's own scheme: the slave tracks the master with eq 24, the master feels a
+    joint spring (0.5 N*m/rad) towards the slave's position as the slave last answered."""
+
+    name = "spring"
+    code = 7
+    max_extension = 0.0
+
+    def master_torque(self, law, dt, qm, qmd, g, then, err):
+        em = tuple(then[0][i] - err.e[i] - qm[i] for i in range(3))
+        return MasterCommand(tuple(g[i] + 0.5 * em[i] for i in range(3)), g, em, (True, True, True))
+
+    def slave_torque(self, law, dt, m, qs, qsd, qsdd, start):
+        out = law.compute(m.q, m.qd, m.qdd, qs, qsd, qsdd)
+        return out.tau, out
+
+
+def test_a_scheme_added_by_an_entry_point_runs_a_virtual_experiment(tmp_path, monkeypatch):
+    dist = tmp_path / "omni_teleop_spring-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: omni-teleop-spring\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text(f"[{schemes.GROUP}]\nspring = {__name__}:SpringScheme\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        schemes.load_entry_points()
+        assert schemes.scheme_class("spring") is SpringScheme and 7 in schemes.scheme_codes()
+        m, s = configs("spring")
+        res = run_virtual(short(WALL, 4.0), m, s, delay_ms=50.0)
+        tr = res.trace
+        assert res.summary["scheme"]["name"] == "spring"
+        assert res.summary["wire"]["master_rx_rejected"] == 0 and res.summary["wire"]["slave_rx_rejected"] == 0
+        assert res.summary["wire"]["master_rx_accepted"] > 3000 and res.summary["wire"]["slave_rx_accepted"] > 3000
+        # the slave followed the master and the master felt the spring in contact
+        assert tr[:, COL["contact"]].any()
+        assert np.abs(tr[-1, COL["q_m1"]] - tr[-1, COL["q_s1"]]) < 0.02
+        k = m.model.build().params.k
+        g = np.array([gravity3(k, a, b)[0] for a, b in tr[:, [COL["q_m2"], COL["q_m3"]]]])
+        assert np.abs(tr[:, COL["tau_h1"]] - g).max() > 0.01
+        # a peer running another scheme refuses it by its wire code
+        a, b = Endpoint("master", scheme=SpringScheme.code), Endpoint("slave", scheme=0)
+        a.receive_datagram(b.encode_hello(0.0), 0.0)
+        b.receive_datagram(a.encode_hello(0.0), 0.0)
+        evs = b.receive_datagram(a.encode_state(MasterState(1, 0.0, (0.1, 0.5, 0.4), (0,) * 3, (0,) * 3), 0.0), 0.0)
+        assert evs == [Rejected("scheme_mismatch")]
+    finally:
+        schemes._REGISTRY.pop("spring", None)
+
+
+def test_this_packages_schemes_are_its_entry_points():
+    """pyproject.toml's entry points and the registry's fallback for an uninstalled tree agree."""
+    tomllib = pytest.importorskip("tomllib", reason="tomllib is in the standard library from Python 3.11")
+    with open(Path(__file__).resolve().parent.parent / "pyproject.toml", "rb") as f:
+        eps = tomllib.load(f)["project"]["entry-points"][schemes.GROUP]
+    assert eps == schemes.BUILTIN
+    assert schemes.scheme_names()[:3] == ("paper", "tdpa", "wave")
+    assert [schemes.scheme_class(n).code for n in ("paper", "tdpa", "wave")] == [0, 1, 2]

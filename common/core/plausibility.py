@@ -13,6 +13,7 @@ import struct
 from dataclasses import dataclass
 
 from ..model.dynamics import JointLimits
+from .schemes import max_extension, scheme_codes
 
 # the device's joint ranges plus a margin for encoders, offsets and a slave past its stop
 RANGE_MARGIN = 0.2          # rad
@@ -20,8 +21,9 @@ MAX_SPEED = 30.0            # rad/s: far above a hand's flick (a few rad/s); the
 MAX_ACCEL = 5000.0          # rad/s^2: the estimator's output under a hard impact stays well below
 STATUSES = (0, 1, 2, 3)     # SlaveMode values
 MAX_ENERGY = 1.0e6          # J: an Omni's motors (< 1 W) would need some 12 days to put this in
-MAX_WAVE = 1.0e3            # sqrt(W): |u| = |F + b v| / sqrt(2 b), far above any b, F, v of a Phantom Omni
-SCHEME_CODES = (0, 1, 2)    # common.core.schemes.SCHEMES
+# the scheme codes and the bound on the value a scheme sends beside the energies (the wave
+# variables of ``wave``) come from the schemes' registration (common.core.schemes), read
+# when a Bounds is made (an endpoint's start)
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,8 @@ class Bounds:
     max_accel: float = MAX_ACCEL
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "codes", scheme_codes())
+        object.__setattr__(self, "max_wave", max_extension())
         lim, m = self.limits, self.margin
         lo = tuple(a - m for a in lim.lower)
         hi = tuple(b + m for b in lim.upper)
@@ -39,20 +43,21 @@ class Bounds:
         # an error e = q_m - q_s spans at most the widened range of its joint
         object.__setattr__(self, "_e", tuple(h - lo_ for lo_, h in zip(lo, hi)))
         # the same bounds for the compiled decoder (common/model/_wire.c): q lo[3], q hi[3],
-        # speed, acceleration, e span[3], error speed, error acceleration, energy, wave
+        # speed, acceleration, e span[3], error speed, error acceleration, energy, wave, the
+        # largest scheme code
         object.__setattr__(self, "packed", struct.pack(
-            "15d", *lo, *hi, self.max_speed, self.max_accel, *self._e, 2.0 * self.max_speed, 2.0 * self.max_accel,
-            MAX_ENERGY, MAX_WAVE))
+            "16d", *lo, *hi, self.max_speed, self.max_accel, *self._e, 2.0 * self.max_speed, 2.0 * self.max_accel,
+            MAX_ENERGY, self.max_wave, float(max(self.codes))))
 
-    @staticmethod
-    def _extension(p, first: int) -> str | None:
+    def _extension(self, p, first: int) -> str | None:
         """energy[3], wave[3] from ``first``, then the scheme code."""
         e1, e2, e3, w1, w2, w3 = p[first:first + 6]
         if not (0.0 <= e1 <= MAX_ENERGY and 0.0 <= e2 <= MAX_ENERGY and 0.0 <= e3 <= MAX_ENERGY):
             return "implausible_energy"
-        if not (-MAX_WAVE <= w1 <= MAX_WAVE and -MAX_WAVE <= w2 <= MAX_WAVE and -MAX_WAVE <= w3 <= MAX_WAVE):
+        mw = self.max_wave
+        if not (-mw <= w1 <= mw and -mw <= w2 <= mw and -mw <= w3 <= mw):
             return "implausible_wave"
-        if p[first + 6] not in SCHEME_CODES:
+        if p[first + 6] not in self.codes:
             return "implausible_scheme"
         return None
 

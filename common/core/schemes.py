@@ -288,18 +288,24 @@ def _load(target: str) -> Any:
     return getattr(importlib.import_module(module), attr)
 
 
-def _ensure_loaded() -> None:
-    if _LOADED[0]:
-        return
-    _LOADED[0] = True
+def load_entry_points() -> None:
+    """Register the schemes of the entry-point group not registered yet (this package's own
+    first: their codes are fixed, 0, 1, 2; from BUILTIN where its metadata is not installed)."""
     from importlib.metadata import entry_points
     found = {ep.name: ep for ep in entry_points(group=GROUP)}
-    for name, target in BUILTIN.items():  # ours first: their codes are fixed (0, 1, 2)
-        cls = found.pop(name).load() if name in found else _load(target)
-        register(cls)
+    for name, target in BUILTIN.items():
+        if name not in _REGISTRY:
+            register(found[name].load() if name in found else _load(target))
+        found.pop(name, None)
     for name in sorted(found):
         if name not in _REGISTRY:
             register(found[name].load())
+
+
+def _ensure_loaded() -> None:
+    if not _LOADED[0]:
+        _LOADED[0] = True
+        load_entry_points()
 
 
 def scheme_names() -> tuple[str, ...]:

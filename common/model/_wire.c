@@ -105,13 +105,13 @@ static int u_in(const elem *x, uint64_t lo) { return x->k == K_UINT && x->u >= l
 
 static PyObject *reason(const char *r) { return PyUnicode_FromString(r); }
 
-/* the plausibility bounds of common/core/plausibility.py (Bounds.packed, 15 float64) */
+/* the plausibility bounds of common/core/plausibility.py (Bounds.packed, 16 float64; B[15] the largest registered scheme code) */
 static double num(const elem *x) { return x->k == K_UINT ? (double)x->u : (x->k == K_INT ? (double)x->i : x->f); }
 
 static const char *extension(const double *B, const elem *p) {  /* energy[3] wave[3] scheme */
     for (int j = 0; j < 3; j++) { double v = num(&p[j]); if (!(0.0 <= v && v <= B[13])) return "implausible_energy"; }
     for (int j = 3; j < 6; j++) { double v = num(&p[j]); if (!(-B[14] <= v && v <= B[14])) return "implausible_wave"; }
-    if (!(p[6].k == K_UINT && p[6].u <= 2)) return "implausible_scheme";
+    if (!(p[6].k == K_UINT && (double)p[6].u <= B[15])) return "implausible_scheme";
     return NULL;
 }
 
@@ -133,8 +133,8 @@ static const char *implausible(const double *B, int mtype, const elem *p) {
 
 static PyObject *decode_parsed(PyObject *self, const unsigned char *b, Py_ssize_t len, PyObject *bounds) {
     (void)self;
-    if (!(bounds == Py_None || (PyBytes_Check(bounds) && PyBytes_GET_SIZE(bounds) == 15 * (Py_ssize_t)sizeof(double)))) {
-        PyErr_SetString(PyExc_TypeError, "decode: bounds are bytes (15 float64) or None");
+    if (!(bounds == Py_None || (PyBytes_Check(bounds) && PyBytes_GET_SIZE(bounds) == 16 * (Py_ssize_t)sizeof(double)))) {
+        PyErr_SetString(PyExc_TypeError, "decode: bounds are bytes (16 float64) or None");
         return NULL;
     }
     const double *B = bounds == Py_None ? NULL : (const double *)PyBytes_AS_STRING(bounds);
@@ -183,7 +183,7 @@ static PyObject *decode_parsed(PyObject *self, const unsigned char *b, Py_ssize_
 
 static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2 || !PyBytes_Check(args[0])) {
-        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (15 float64) | None)");
+        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (16 float64) | None)");
         return NULL;
     }
     return decode_parsed(self, (const unsigned char *)PyBytes_AS_STRING(args[0]), PyBytes_GET_SIZE(args[0]), args[1]);
