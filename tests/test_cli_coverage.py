@@ -223,7 +223,7 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert len(cmp) == 12 and {c["scheme"] for c in cmp} == {"paper", "tdpa", "wave"}
     assert all(c["jitter_ms"] == (2.0 if c["delay_ms"] else 0.0) and c["loss"] == 0.01 for c in cmp)
     text = (tmp_path / "cmp" / "compare.md").read_text()
-    assert "`tdpa`: both observers stay >= 0" in text
+    assert "`tdpa`: the controllers and the channel put at most" in text
     assert all((tmp_path / "cmp" / f"{n}_vs_delay.png").exists() for n in ("every_key", "contact_short"))
 
 

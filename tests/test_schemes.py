@@ -15,7 +15,8 @@ from common.core.protocol import Endpoint, Rejected
 from common.core.messages import MasterState
 from common.core import schemes
 from common.core.schemes import MasterCommand, PortObserver, Scheme, limit_wave, passivity_factor, wave_alpha
-from common.experiments.energy_audit import LIMIT_J, MAX_CHATTER, audit_point, device_energy
+from common.experiments.compare import audit_point
+from common.experiments.energy_audit import LIMIT_J, MAX_CHATTER, device_energy
 from common.experiments.trace import COL, TRACE_COLUMNS
 from common.experiments.virtual import run_virtual
 from common.model.dynamics import gravity3
@@ -54,7 +55,7 @@ def _one_port(steps, step):
         for item in [x for x in in_flight if x[0] <= k]:
             obs.take_peer((item[1],) * 3)
             in_flight.remove(item)
-        b = passivity_factor(obs.w(0), reserve, force, 0.0, math.inf, beta, step)
+        b = passivity_factor(obs.w(0), reserve, force, 0.0, math.inf, beta, step, step)
         assert 0.0 <= b <= 1.0 and abs(b - beta) <= step + 1e-15
         beta = b
         obs.hold(b * force, 0.0, 0.0)
@@ -134,7 +135,7 @@ def one_dof(delay_s, loss, force, pc=True, dc=True, wall=0.05, k_wall=1000.0, se
         os_.observe((xs, 0.0, 0.0))
         # master: coupling to the slave's position as received, through its controller
         fm = scale * (kc * (last_s[0] - xm) - bc * vm)
-        bm = passivity_factor(om.w(0), 1e-4, fm, vm, 0.05, bm, 1.0) if pc else 1.0
+        bm = passivity_factor(om.w(0), 1e-4, fm, vm, 0.05, bm, 1.0, 1.0) if pc else 1.0
         fm *= bm
         om.hold(fm, 0.0, 0.0)
         # slave: the reference integrated from beta * v, the force through its controller
@@ -142,7 +143,7 @@ def one_dof(delay_s, loss, force, pc=True, dc=True, wall=0.05, k_wall=1000.0, se
         vp = bs * v
         r += vp * dt
         fs = kc * (r - xs) + bc * (vp - vs)
-        bs = passivity_factor(os_.w(0), 1e-4, fs, vs, 0.05, bs, 1.0) if pc else 1.0
+        bs = passivity_factor(os_.w(0), 1e-4, fs, vs, 0.05, bs, 1.0, 1.0) if pc else 1.0
         fs *= bs
         os_.hold(fs, 0.0, 0.0)
         env = -k_wall * (xs - wall) - 0.05 * vs if xs > wall else 0.0
@@ -218,11 +219,10 @@ def test_omni_the_controllers_and_channel_put_no_energy_into_the_devices(scheme,
     stiff and damped), delays 0-1000 ms, jitter and loss: the energy put into both
     devices, audited from the trace alone, stays within 2 mJ and the master's torque jumps
     by more than 0.1 N*m on at most 20 ticks."""
-    sc = load_scenario(path)
-    hand = dataclasses.replace(sc.hand, stiffness=tuple(stiff * x for x in sc.hand.stiffness),
-                               damping=tuple(stiff * x for x in sc.hand.damping))
-    sc = dataclasses.replace(sc, duration_s=seconds, hand=hand)
-    a = audit_point(sc, scheme, delay, jitter, loss, seed)
+    hand = load_scenario(path).hand
+    a = audit_point(path, scheme, delay, jitter, loss, seed, {
+        "duration_s": seconds, "operator.hand.stiffness": [stiff * x for x in hand.stiffness],
+        "operator.hand.damping": [stiff * x for x in hand.damping]})
     assert a["energy_in_max_j"] <= LIMIT_J and a["chatter_ticks"] <= MAX_CHATTER, a
 
 
@@ -231,7 +231,7 @@ def test_omni_the_controllers_and_channel_put_no_energy_into_the_devices(scheme,
 @pytest.mark.parametrize("path", [WALL, PAPER])
 @pytest.mark.parametrize("delay", [0.0, 500.0, 1000.0])
 def test_omni_whole_scenarios_pass_the_energy_audit(scheme, path, delay):
-    a = audit_point(load_scenario(path), scheme, delay)
+    a = audit_point(path, scheme, delay)
     assert a["passes"], a
 
 

@@ -81,17 +81,18 @@ class TdpaScheme(Scheme):
     def slave_idle(self) -> None:
         self.r = None
 
-    def _controlled(self, tau: Vec3, gravity: Vec3, velocity: Vec3) -> Vec3:
+    def _controlled(self, tau: Vec3, gravity: Vec3, velocity: Vec3, dt: float) -> Vec3:
         """The port's force tau - gravity scaled joint by joint by ``passivity_factor``, its
         power predicted with the estimated velocity, its change bounded per tick."""
         st = self.settings.tdpa
         if not st.passivity_control:
             return tau
         obs, beta, out = self.observer, self.beta, [0.0, 0.0, 0.0]
+        rise = dt / st.rise_s if st.rise_s > 0.0 else 1.0
         for i in range(3):
             f = tau[i] - gravity[i]
             step = st.max_step_nm / abs(f) if abs(f) > st.max_step_nm else 1.0
-            b = passivity_factor(obs.w(i), st.reserve_j, f, velocity[i], st.sure_speed, beta[i], step)
+            b = passivity_factor(obs.w(i), st.reserve_j, f, velocity[i], st.sure_speed, beta[i], step, rise)
             beta[i] = b
             out[i] = gravity[i] + b * f
         return (out[0], out[1], out[2])
@@ -108,7 +109,7 @@ class TdpaScheme(Scheme):
                               g[2] + m13 * u0 + m23 * u1 + m33 * u2), g, em, ALL)
 
     def master_passivity(self, tau: Vec3, gravity: Vec3, qmd: Vec3, dt: float) -> Vec3:
-        return self._controlled(clip3(tau, self.torque_limit), gravity, qmd)
+        return self._controlled(clip3(tau, self.torque_limit), gravity, qmd, dt)
 
     def slave_torque(self, law: SlaveLaw, dt: float, m: MasterState, qs: Vec3, qsd: Vec3, qsdd: Vec3,
                      start: list[float] | None) -> tuple[Vec3, SlaveOutput]:
@@ -131,7 +132,7 @@ class TdpaScheme(Scheme):
         acc = (beta[0] * m.qdd[0], beta[1] * m.qdd[1], beta[2] * m.qdd[2])
         tau = clip3(law.compute((r[0], r[1], r[2]), (vp[0], vp[1], vp[2]), acc, qs, qsd, qsdd).tau,
                     self.torque_limit)
-        tau = self._controlled(tau, gravity3(self.k, qs[1], qs[2]), qsd)
+        tau = self._controlled(tau, gravity3(self.k, qs[1], qs[2]), qsd, dt)
         return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
 
 

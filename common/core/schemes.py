@@ -62,6 +62,7 @@ class TdpaSettings:
     reserve_j: float = 1.0e-3        # J: below this much in its observer a port's output is scaled down
     sure_speed: float = 0.1          # rad/s: a force opposing a velocity estimate above this surely takes energy in
     max_step_nm: float = 0.08        # N*m: the most the controller changes a joint's torque in one tick
+    rise_s: float = 0.1              # s: the fastest the controller gives a withheld force back in full
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,7 @@ class PortObserver:
 
 
 def passivity_factor(w: float, reserve: float, force: float, velocity: float, margin: float, previous: float,
-                     step: float) -> float:
+                     step: float, rise: float) -> float:
     """The factor in [0, 1] a passivity controller applies to a port's force this tick.
 
     Its target: 1 where the force surely takes energy in this tick, opposing an estimated
@@ -152,15 +153,18 @@ def passivity_factor(w: float, reserve: float, force: float, velocity: float, ma
     energy-reference PC, Ryu, Preusche, Hannaford & Hirzinger, IEEE TCST 13(5), 2005).
     While one tick's output at full force is below ``reserve`` this alone keeps W >= 0
     whatever the motion: the energy let out, factor * F * dq, is at most w * F dq / reserve.
-    The factor moves towards its target by at most ``step`` a tick (the caller gives the
-    step that bounds the torque change): the controller never makes the force jump, which
-    is what drove limit cycles when it switched between 0 and 1 on a lagged velocity."""
+    The factor falls towards its target by at most ``step`` a tick (the caller gives the
+    step that bounds the torque change) and rises by at most ``rise`` a tick (slower: a
+    force switched back on at once, on a velocity estimate that lags the motion, pushes
+    the hand back before the estimate sees it, which sustained a 12 Hz cycle between hand
+    and controller): the controller never makes the force jump, which is what drove limit
+    cycles when it switched between 0 and 1 on a lagged velocity."""
     if force * velocity < -abs(force) * margin:
         target = 1.0
     else:
         target = w / reserve
         target = 0.0 if target < 0.0 else (1.0 if target > 1.0 else target)
-    lo, hi = previous - step, previous + step
+    lo, hi = previous - step, previous + (rise if rise < step else step)
     out = lo if target < lo else (hi if target > hi else target)
     return 0.0 if out < 0.0 else (1.0 if out > 1.0 else out)
 

@@ -1,11 +1,14 @@
 """The schemes compared on the same scenarios (``teleop-study --schemes paper,tdpa,wave``).
 
-Every (scenario, scheme, delay) point is one virtual run through the real wire format,
-with the jitter and loss given, run in a pool of processes.  Written to DIR:
+A sweep: every (scenario, scheme, delay) point is one virtual run through the real wire
+format, run by ``teleop-sweep``'s own point runner (``sweep.run_summary``: the same point
+gives the same trace in both commands, one seed policy, ``sweep.DEFAULT_SEED``), with the
+jitter and loss given on the delayed points, in a pool of processes.  Written to DIR:
 ``runs/<scenario>_<scheme>_<delay>ms.json`` (each run's summary), ``compare.json`` (all of
-them), ``<scenario>_observers.png`` (both ports' observers against time at the delay
-nearest 500 ms), ``<scenario>_vs_delay.png`` (the figures of merit against delay) and
-``compare.md``, the report, which states which scheme does better or worse where.
+them), ``<scenario>_vs_delay.png`` (the figures of merit against delay) and ``compare.md``,
+the report, which states which scheme does better or worse where.  The energy figures are
+the trace's audit (``energy_audit``: what the controllers and the channel put into the
+devices), beside the schemes' own observers.
 """
 
 from __future__ import annotations
@@ -17,22 +20,36 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+
 def _point(job: tuple) -> dict:
     scenario_path, scheme, delay, jitter, loss, mcfg_path, scfg_path = job
-    from ..settings import load_scenario, load_side_config
-    from .trace import COL
-    from .virtual import run_virtual
-    sc = load_scenario(scenario_path)
-    m = load_side_config(mcfg_path, "master", scheme=scheme)
-    s = load_side_config(scfg_path, "slave", scheme=scheme)
-    res = run_virtual(sc, m, s, delay_ms=delay, jitter_ms=jitter, loss=loss, seed=7)
-    tr = res.trace
-    step = max(1, len(tr) // 2000)
-    c = {name: tr[::step, COL[name]] for name in ("t", "energy_m", "energy_s", "q_m1", "q_s1")}
-    series = {"t": c["t"].tolist(), "energy_m": c["energy_m"].tolist(), "energy_s": c["energy_s"].tolist(),
-              "gap1": (c["q_m1"] - c["q_s1"]).tolist()}
-    return {"scenario": sc.name, "scheme": scheme, "delay_ms": delay, "jitter_ms": jitter, "loss": loss,
-            "summary": res.summary, "series": series}
+    from .sweep import prepare, run_summary
+    shared = prepare({"base": scenario_path, "master_config": mcfg_path, "slave_config": scfg_path,
+                      "duration_s": None})
+    summary = run_summary(shared, {"scheme": scheme, "delay_ms": delay, "jitter_ms": jitter, "loss": loss})
+    return {"scenario": summary["scenario"], "scheme": scheme, "delay_ms": delay, "jitter_ms": jitter, "loss": loss,
+            "summary": summary}
+
+
+def audit_point(scenario_path: str, scheme: str, delay_ms: float, jitter_ms: float = 0.0, loss: float = 0.0,
+                seed: int | None = None, changes: dict | None = None, master_config: str = "config/master.yaml",
+                slave_config: str = "config/slave.yaml") -> dict:
+    """Issue 27's check of one point: a virtual run of ``scheme`` (the sweep's runner;
+    ``changes``: more of the point's keys, dotted scenario keys and ``duration_s`` too) and
+    the trace's audit (``energy_audit.device_energy``), with ``contact_s`` and ``passes``:
+    the energy put into the devices within ``LIMIT_J`` and the master's torque jumps within
+    ``MAX_CHATTER``."""
+    from .energy_audit import LIMIT_J, MAX_CHATTER
+    from .sweep import DEFAULT_SEED, prepare, run_summary
+    changes = dict(changes or {})
+    shared = prepare({"base": scenario_path, "master_config": master_config, "slave_config": slave_config,
+                      "duration_s": changes.pop("duration_s", None)})
+    summary = run_summary(shared, {"scheme": scheme, "delay_ms": delay_ms, "jitter_ms": jitter_ms, "loss": loss,
+                                   "seed": DEFAULT_SEED if seed is None else seed, **changes})
+    out = dict(summary["scheme"]["audit"])
+    out["contact_s"] = summary["contact_quality"]["contact_s"]
+    out["passes"] = out["energy_in_max_j"] <= LIMIT_J and out["chatter_ticks"] <= MAX_CHATTER
+    return out
 
 
 def run_compare(scenarios: list[str], schemes: list[str], delays: list[float], jitter_ms: float, loss: float,
@@ -58,8 +75,7 @@ def run_compare(scenarios: list[str], schemes: list[str], delays: list[float], j
                       flush=True)
     if bar is not None:
         bar.close()
-    (out / "compare.json").write_text(json.dumps([{k: v for k, v in r.items() if k != "series"} for r in results],
-                                                 indent=1, sort_keys=True))
+    (out / "compare.json").write_text(json.dumps(results, indent=1, sort_keys=True))
     _figures(results, out)
     (out / "compare.md").write_text(build_compare_report(results, jitter_ms, loss))
     return results
@@ -80,25 +96,8 @@ def _figures(results: list[dict], out: Path) -> None:
     import matplotlib.pyplot as plt
     for scen in sorted({r["scenario"] for r in results}):
         rs = [r for r in results if r["scenario"] == scen]
-        delays = sorted({r["delay_ms"] for r in rs})
-        ref = min(delays, key=lambda d: abs(d - 500.0))
-        fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-        for r in (r for r in rs if r["delay_ms"] == ref):
-            s = r["series"]
-            axes[0].plot(s["t"], s["energy_m"], label=r["scheme"])
-            axes[1].plot(s["t"], s["energy_s"], label=r["scheme"])
-        for ax, port in zip(axes, ("master", "slave")):
-            ax.axhline(0.0, color="k", lw=0.5)
-            ax.set_ylabel(f"{port} port observer (J)")
-            ax.legend()
-        axes[1].set_xlabel("t (s)")
-        fig.suptitle(f"{scen}: passivity observers at {ref:g} ms each way")
-        fig.tight_layout()
-        fig.savefig(out / f"{scen}_observers.png", dpi=110)
-        plt.close(fig)
         fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-        panels = (("energy generated (J, most negative observer)",
-                   lambda r: min(_m(r)["energy_generated_j"].values())),
+        panels = (("energy put into the devices (mJ, audit of the trace)", _audit_mj),
                   ("gap after the last contact (deg, worst joint)", _gap),
                   ("peak environment torque (N·m)", lambda r: _m(r)["peak_env_torque_nm"]),
                   ("transparency misfit (0 best)", lambda r: _m(r)["transparency"]["misfit"]))
@@ -117,29 +116,37 @@ def _figures(results: list[dict], out: Path) -> None:
         plt.close(fig)
 
 
+def _audit_mj(r: dict) -> float:
+    return 1e3 * _m(r)["audit"]["energy_in_max_j"]
+
+
 def _f(v, fmt="{:.3f}") -> str:
     return "–" if v is None else fmt.format(v)
 
 
 def build_compare_report(results: list[dict], jitter_ms: float, loss: float) -> str:
     lines = ["# The bilateral schemes compared", "",
-             f"Virtual runs through the real wire format; jitter 0..{jitter_ms:g} ms and loss {loss:g} each way on "
-             "every delayed run. Definitions of every figure: docs/schemes.md. `energy generated` is the most "
-             "negative value of either port's passivity observer (0: never negative); `gap` the master-slave "
-             "distance over the last second, at rest after the last contact.", ""]
+             f"Virtual runs through the real wire format (teleop-sweep's point runner, seed {_seed()}); jitter "
+             f"0..{jitter_ms:g} ms and loss {loss:g} each way on every delayed run. Definitions of every figure: "
+             "docs/schemes.md. `into devices` is the most energy the controllers and the channel have put into the "
+             "two devices at any time, audited from the trace (applied torques beyond N(q) times the true "
+             "displacements; a passive scheme keeps it at 0); `jumps` the ticks at which the master's torque "
+             "changes by more than 0.1 N·m; `observer min` the most negative value of either port's own passivity "
+             "observer (the scheme's books); `gap` the master-slave distance over the last second, at rest after "
+             "the last contact.", ""]
     for scen in sorted({r["scenario"] for r in results}):
         rs = sorted((r for r in results if r["scenario"] == scen), key=lambda r: (r["delay_ms"], r["scheme"]))
-        lines += [f"## {scen}", "", f"![observers]({scen}_observers.png)", "", f"![against delay]({scen}_vs_delay.png)",
-                  "", "| delay | scheme | energy generated (J) | W_m end | W_s end | gap after contact (deg) | "
-                  "free error j1 (deg) | contact error j1 (deg) | peak env torque | transparency misfit | gain | "
-                  "chatter slave rms | faults |", "|" + " --- |" * 13]
+        lines += [f"## {scen}", "", f"![against delay]({scen}_vs_delay.png)",
+                  "", "| delay | scheme | into devices (mJ) | jumps | observer min (J) | contact (s) | "
+                  "gap after contact (deg) | free error j1 (deg) | contact error j1 (deg) | peak env torque | "
+                  "transparency misfit | gain | chatter slave rms | faults |", "|" + " --- |" * 14]
         for r in rs:
             m, s = _m(r), r["summary"]
             pe = m["position_error_rad"]["joint1"]
             chat = s["contact_quality"].get("chatter_slave_nm", {}).get("rms")
             lines.append(
-                f"| {r['delay_ms']:g} | {r['scheme']} | {_f(min(m['energy_generated_j'].values()), '{:+.4f}')} | "
-                f"{_f(m['energy_final_j']['master_port'], '{:+.4f}')} | {_f(m['energy_final_j']['slave_port'], '{:+.4f}')} | "
+                f"| {r['delay_ms']:g} | {r['scheme']} | {_audit_mj(r):.3f} | {m['audit']['chatter_ticks']} | "
+                f"{_f(min(m['energy_generated_j'].values()), '{:+.4f}')} | {s['contact_quality']['contact_s']:.2f} | "
                 f"{_f(_gap(r), '{:.2f}')} | {_f(pe['free_rms'] and math.degrees(pe['free_rms']), '{:.2f}')} | "
                 f"{_f(pe['contact_rms'] and math.degrees(pe['contact_rms']), '{:.2f}')} | "
                 f"{_f(m['peak_env_torque_nm'])} | {_f(m['transparency']['misfit'], '{:.2f}')} | "
@@ -148,17 +155,23 @@ def build_compare_report(results: list[dict], jitter_ms: float, loss: float) -> 
     return "\n".join(lines) + "\n"
 
 
+def _seed() -> int:
+    from .sweep import DEFAULT_SEED
+    return DEFAULT_SEED
+
+
 def verdicts(rs: list[dict]) -> list[str]:
     """Plain statements of what the table shows, each with its numbers."""
     out = []
     by = {(r["scheme"], r["delay_ms"]): r for r in rs}
     delays = sorted({r["delay_ms"] for r in rs})
     for scheme in sorted({r["scheme"] for r in rs}):
-        neg = [d for d in delays if (scheme, d) in by and min(_m(by[(scheme, d)])["energy_generated_j"].values()) < -1e-6]
-        if neg:
-            out.append(f"- `{scheme}`: an observer goes negative (energy generated) at {', '.join(f'{d:g}' for d in neg)} ms.")
-        else:
-            out.append(f"- `{scheme}`: both observers stay >= 0 (within 1e-6 J) at every delay run.")
+        runs = [by[(scheme, d)] for d in delays if (scheme, d) in by]
+        worst = max(runs, key=_audit_mj)
+        jumps = max(_m(r)["audit"]["chatter_ticks"] for r in runs)
+        out.append(f"- `{scheme}`: the controllers and the channel put at most {_audit_mj(worst):.3f} mJ into the "
+                   f"devices (at {worst['delay_ms']:g} ms; the bound for a passive scheme: 2 mJ); the master's "
+                   f"torque jumps by more than 0.1 N·m on at most {jumps} ticks of a run.")
     for d in delays:
         row = {sch: by[(sch, d)] for sch in ("paper", "tdpa", "wave") if (sch, d) in by}
         gaps = {k: _gap(v) for k, v in row.items() if _gap(v) is not None}

@@ -25,6 +25,8 @@ from ..model.rows import gravity3_rows
 from .trace import COL
 
 JUMP_NM = 0.1  # N*m: a step a hand feels as a tap
+LIMIT_J = 2.0e-3      # the most the controllers and the channel may put into the devices (issue 27)
+MAX_CHATTER = 20      # ticks with a master torque jump over JUMP_NM, at most
 
 
 def _cols(trace: np.ndarray, prefix: str) -> np.ndarray:
@@ -55,22 +57,3 @@ def device_energy(trace: np.ndarray, k, jump_nm: float = JUMP_NM) -> dict:
             "master_in_max_j": float(max(0.0, em.max())), "slave_in_max_j": float(max(0.0, es.max())),
             "energy_final_j": float(total[-1]), "chatter_ticks": int(jumps.sum())}
 
-
-LIMIT_J = 2.0e-3      # the most the controllers and the channel may put into the devices
-MAX_CHATTER = 20      # ticks with a master torque jump over JUMP_NM, at most
-
-
-def audit_point(scenario, scheme: str, delay_ms: float, jitter_ms: float = 0.0, loss: float = 0.0,
-                seed: int = 0, master: str = "config/master.yaml", slave: str = "config/slave.yaml") -> dict:
-    """One virtual run of ``scheme`` on ``scenario`` (a ``Scenario``) and its audit
-    (``device_energy``), with ``passes``: the energy put in within ``LIMIT_J`` and the
-    master's torque jumps within ``MAX_CHATTER`` (issue 27's check, docs/schemes.md)."""
-    from ..settings import load_side_config
-    from .virtual import run_virtual
-    m = load_side_config(master, "master", scheme=scheme)
-    s = load_side_config(slave, "slave", scheme=scheme)
-    res = run_virtual(scenario, m, s, delay_ms=delay_ms, jitter_ms=jitter_ms, loss=loss, seed=seed)
-    out = device_energy(res.trace, m.model.build().params.k)
-    out["contact_s"] = res.summary["contact_quality"]["contact_s"]
-    out["passes"] = out["energy_in_max_j"] <= LIMIT_J and out["chatter_ticks"] <= MAX_CHATTER
-    return out

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..model.rows import gravity3_rows, tip_positions
 from .trace import COL
+from .energy_audit import device_energy
 
 JOINTS = (0, 1, 2)
 
@@ -156,7 +157,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     and the gain feel/env; ``peak_env_torque_nm``; ``energy_generated_j``: the most
     negative value of each port's observer (0 when it never went negative);
     ``drift_after_contact_rad``: |theta_m - theta_s| per joint over the last second, when
-    the run ends at rest after its last contact.
+    the run ends at rest after its last contact; ``audit``: ``energy_audit.device_energy``.
     """
     def cols(prefix):
         first = COL[f"{prefix}1"]
@@ -194,6 +195,8 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     out["energy_generated_j"] = {"master_port": round(float(min(0.0, energy_m.min())), 6),
                                  "slave_port": round(float(min(0.0, energy_s.min())), 6)}
     out["energy_final_j"] = {"master_port": round(float(energy_m[-1]), 6), "slave_port": round(float(energy_s[-1]), 6)}
+    # what the controllers and the channel put into the devices, from the trace alone (energy_audit)
+    out["audit"] = {key: (round(v, 7) if isinstance(v, float) else v) for key, v in device_energy(trace, k).items()}
     ends = np.flatnonzero(contact)
     if ends.size and t[-1] - t[ends[-1]] > 2.0:
         tail = t >= t[-1] - 1.0

@@ -48,6 +48,7 @@ SCENARIO_TOP = ("name", "duration_s", "delay_ms", "startup_s", "operator", "obst
                 "slave_start_deg")
 SIDE_TOP = ("rate_hz", "control", "estimator", "model", "device", "network")
 EXIT_FAILED_POINTS = 1
+DEFAULT_SEED = 0  # the delay lines' seed of a point that names none (teleop-study --schemes too)
 
 
 class GridError(Exception):
@@ -130,6 +131,13 @@ def run_point(shared: dict, point: dict) -> dict:
 
 
 def _run(shared: dict, point: dict) -> dict:
+    return metrics(run_summary(shared, point))
+
+
+def run_summary(shared: dict, point: dict) -> dict:
+    """The point's virtual run and its summary (``run_virtual``'s); raises on a bad point.
+    ``teleop-study --schemes`` runs its points through this too (one runner, one seed
+    policy: the point's ``seed``, else ``DEFAULT_SEED``)."""
     from ..settings import load_scenario, load_side_config
     from .virtual import run_virtual
     sc, cfg = copy.deepcopy(shared["scenario"]), {r: copy.deepcopy(shared[r]) for r in ("master", "slave")}
@@ -164,8 +172,8 @@ def _run(shared: dict, point: dict) -> dict:
                      paths["slave"]: "slave config"}.get(exc.path, exc.path)
             raise ConfigError(where, exc.field, exc.message) from None
         res = run_virtual(scenario, m, s, jitter_ms=float(run_args.get("jitter_ms", 0.0)),
-                          loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", 0)))
-    return metrics(res.summary)
+                          loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", DEFAULT_SEED)))
+    return res.summary
 
 
 def metrics(summary: dict) -> dict:
