@@ -354,3 +354,20 @@ def test_this_packages_schemes_are_its_entry_points():
     assert eps == schemes.BUILTIN
     assert schemes.scheme_names()[:3] == ("paper", "tdpa", "wave")
     assert [schemes.scheme_class(n).code for n in ("paper", "tdpa", "wave")] == [0, 1, 2]
+
+
+def test_the_comparison_runs_its_points_through_the_sweeps_runner_with_its_seed():
+    """teleop-study --schemes and teleop-sweep give one point the same run: the comparison's
+    summary gives exactly the sweep's row (a point with jitter and loss, where the seed
+    matters)."""
+    from common.experiments import compare, sweep
+    short_scenario = "tests/scenarios/contact_short.yaml"
+    got = compare._point((short_scenario, "tdpa", 100.0, 3.0, 0.02, "config/master.yaml", "config/slave.yaml"))
+    shared = sweep.prepare({"base": short_scenario, "master_config": "config/master.yaml",
+                            "slave_config": "config/slave.yaml", "duration_s": None})
+    row = sweep.run_point(shared, {"scheme": "tdpa", "delay_ms": 100.0, "jitter_ms": 3.0, "loss": 0.02})
+    assert row["error"] == ""
+    assert sweep.metrics(got["summary"]) == {k: v for k, v in row.items() if k not in ("error", "wall_s")}
+    other = sweep.run_point(shared, {"scheme": "tdpa", "delay_ms": 100.0, "jitter_ms": 3.0, "loss": 0.02, "seed": 7})
+    del other["wall_s"], row["wall_s"]
+    assert other != row  # the seed reaches the delay lines: a different seed, a different run
