@@ -51,7 +51,9 @@ def test_one_row_per_point_in_grid_order_with_the_figures_of_merit(local_run):
     assert [(r["scheme"], r["delay_ms"]) for r in rows] == [("paper", "0"), ("paper", "500"), ("tdpa", "0"),
                                                              ("tdpa", "500")]
     assert all(r["error"] == "" for r in rows)
-    assert float(rows[2]["energy_generated_j"]) == 0.0 and float(rows[3]["energy_generated_j"]) == 0.0  # tdpa
+    # tdpa: passive as audited from the trace (its own observers may dip by a few uJ: docs/schemes.md)
+    assert float(rows[2]["energy_into_devices_j"]) <= 2e-3 and float(rows[3]["energy_into_devices_j"]) <= 2e-3
+    assert float(rows[1]["energy_into_devices_j"]) > 2e-3  # paper at 500 ms is not
     assert float(rows[1]["free_error_deg_j1"]) > float(rows[0]["free_error_deg_j1"])  # the delay shows
     assert (tmp / "local" / "report.md").exists() and (tmp / "local" / "heatmap_energy_generated_j.png").exists()
 

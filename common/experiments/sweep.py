@@ -190,7 +190,9 @@ def metrics(summary: dict) -> dict:
            "chatter_slave_rms_nm": cq.get("chatter_slave_nm", {}).get("rms"),
            "peak_force_n": cq.get("peak_force_n"), "max_penetration_mm": cq.get("max_penetration_mm"),
            "contacts": len(summary["contacts"]), "t_e_max_s": round(max(t_e), 5) if t_e else None,
-           "faults": len(summary["faults"])}
+           "faults": len(summary["faults"]),
+           # the trace's audit (energy_audit): what the controllers and channel put into the devices
+           "energy_into_devices_j": sch["audit"]["energy_in_max_j"], "master_jumps": sch["audit"]["chatter_ticks"]}
     for j in (1, 2, 3):
         for where in ("free", "contact"):
             v = pe[f"joint{j}"][f"{where}_rms"]

@@ -11,7 +11,7 @@ METRICS = ("energy_generated_j", "energy_final_master_j", "energy_final_slave_j"
            "free_error_deg_j1", "free_error_deg_j2", "free_error_deg_j3", "contact_error_deg_j1",
            "contact_error_deg_j2", "contact_error_deg_j3", "peak_env_torque_nm", "transparency_misfit",
            "transparency_gain", "chatter_slave_rms_nm", "peak_force_n", "max_penetration_mm", "contacts",
-           "t_e_max_s", "faults")
+           "t_e_max_s", "faults", "energy_into_devices_j", "master_jumps")
 
 
 def _cell(v) -> str:
