@@ -53,6 +53,7 @@ SCENARIO_TOP = ("name", "duration_s", "delay_ms", "startup_s", "operator", "obst
 SIDE_TOP = ("rate_hz", "control", "estimator", "model", "device", "network")
 EXIT_FAILED_POINTS = 1
 GRID_COPY = "grid.yaml"  # the grid, kept in the output directory for --resume
+DEFAULT_SEED = 0  # the delay lines' seed of a point that names none (teleop-study --schemes too)
 
 
 def read_grid(path: str) -> dict:
@@ -131,6 +132,13 @@ def run_point(shared: dict, point: dict) -> dict:
 
 
 def _run(shared: dict, point: dict) -> dict:
+    return metrics(run_summary(shared, point))
+
+
+def run_summary(shared: dict, point: dict) -> dict:
+    """The point's virtual run and its summary (``run_virtual``'s); raises on a bad point.
+    ``teleop-study --schemes`` runs its points through this too (one runner, one seed
+    policy: the point's ``seed``, else ``DEFAULT_SEED``)."""
     from ..settings import load_scenario, load_side_config
     from .virtual import run_virtual
     sc, cfg = copy.deepcopy(shared["scenario"]), {r: copy.deepcopy(shared[r]) for r in ("master", "slave")}
@@ -165,8 +173,8 @@ def _run(shared: dict, point: dict) -> dict:
                      paths["slave"]: "slave config"}.get(exc.path, exc.path)
             raise ConfigError(where, exc.field, exc.message) from None
         res = run_virtual(scenario, m, s, jitter_ms=float(run_args.get("jitter_ms", 0.0)),
-                          loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", 0)))
-    return metrics(res.summary)
+                          loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", DEFAULT_SEED)))
+    return res.summary
 
 
 def metrics(summary: dict) -> dict:
@@ -183,7 +191,9 @@ def metrics(summary: dict) -> dict:
            "chatter_slave_rms_nm": cq.get("chatter_slave_nm", {}).get("rms"),
            "peak_force_n": cq.get("peak_force_n"), "max_penetration_mm": cq.get("max_penetration_mm"),
            "contacts": len(summary["contacts"]), "t_e_max_s": round(max(t_e), 5) if t_e else None,
-           "faults": len(summary["faults"])}
+           "faults": len(summary["faults"]),
+           # the trace's audit (energy_audit): what the controllers and channel put into the devices
+           "energy_into_devices_j": sch["audit"]["energy_in_max_j"], "master_jumps": sch["audit"]["chatter_ticks"]}
     for j in (1, 2, 3):
         for where in ("free", "contact"):
             v = pe[f"joint{j}"][f"{where}_rms"]
