@@ -1,5 +1,5 @@
 # One image for both daemons; docker-compose.yml runs it twice (master, slave).
-# Stage 1 builds the wheel with the compiled kernels (common/model/_plant.c, common/model/_control.c)
+# Stage 1 builds the wheel with the compiled kernels (common/model/_plant.c, _wire.c, _tracefmt.c)
 # and the loop's modules compiled by mypyc (a build requirement, setup.py): the slim image has
 # no C compiler, and without them the same code runs in Python, slower.
 FROM python:3.11 AS build
@@ -13,7 +13,7 @@ COPY common ./common
 COPY master ./master
 COPY slave ./slave
 RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels . \
-    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_control', 'model/_plant', 'model/_wire', 'model/_tracefmt', 'common/_native__mypyc', 'model/_compiled.json')) else 'compiled kernels or loop modules missing from the wheel')"
+    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_plant', 'model/_wire', 'model/_tracefmt', 'core/_side__mypyc', 'model/_compiled.json')) else 'compiled kernels or loop modules missing from the wheel')"
 
 FROM python:3.11-slim
 WORKDIR /app

@@ -11,17 +11,35 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test test-fast demo study compare compose bench clean
 
-# the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours): an edit
-# rebuilds them; until then they run from their source, with a warning
-COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
+ENV := $(VENV)/.environment
+# where a C compiler exists every extension must build (setup.py then stops at one that does
+# not, rather than leave its previous library in place)
+REQUIRE := $(if $(shell command -v "$${CC:-cc}" 2>/dev/null),TELEOP_REQUIRE_EXTENSIONS=1)
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
+# The environment: a venv, the project's dependencies, the project itself editable, and the
+# build requirements (setuptools, mypy for mypyc) installed in it, so that the build below runs
+# in place in this environment rather than in a new isolated one each time.  Remade only when
+# pyproject.toml changes.  TELEOP_NO_EXTENSIONS: pip's editable install builds in a temporary
+# directory, which the in-place build could not reuse; the extensions are left to it.
+$(ENV): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	@# the optional C extensions built in place before: gone first, so that one that no longer
-	@# builds cannot hide behind its old library (the check below then names it)
-	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/model/_tracefmt.*.so common/hal/_hdservo.*.so
-	$(PY) -m pip install --quiet -e '.[test,sweep]'
+	$(PY) -m pip install --quiet 'setuptools>=64' 'mypy>=1.10,<3'
+	TELEOP_NO_EXTENSIONS=1 $(PY) -m pip install --quiet --no-build-isolation -e '.[test,sweep]'
+	touch $(ENV)
+
+# the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours) and the C
+# kernels: an edit rebuilds in place what it changed, and nothing else.  mypyc compiles each
+# module to a C extension of its own and rewrites a generated C file only where its text
+# changed; build_ext compiles only a library older than its C (a one-line edit of one
+# module: about 15 s here, docs/performance.md).  Until then an edited module runs from its
+# source, with a warning.
+COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
+C_SOURCES := common/model/_plant.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c
+
+$(STAMP): $(ENV) setup.py $(C_SOURCES) $(COMPILED_SOURCES)
+	$(REQUIRE) $(PY) setup.py --quiet build_ext --inplace --parallel $(JOBS)
 	@# the project's bytecode written once: where PYTHONDONTWRITEBYTECODE is set (as on this
 	@# project's machines) every command would compile its modules again, some 20 ms a start
 	@# (Python still checks each file's time stamp: an edited module is compiled afresh)
@@ -83,4 +101,5 @@ bench: $(STAMP)
 	$(PY) bench/interruptions.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build common/model/*.so
+	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json
+	find common -name '*.so' -delete

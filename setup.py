@@ -1,10 +1,10 @@
 # The compiled kernels are optional: without a C compiler the package still installs and
-# the same code runs in Python.  common/model/_plant.c is the simulator's physics step,
-# common/model/_wire.c the datagram decoder and encoder,
-# common/model/_tracefmt.c the trace's CSV formatting (the bytes of np.savetxt),
-# common/model/_control.c the control core's computed torque and tracking filter (these two take
-# the model's formulas from common/model/omni.h), and tests hold each equal to its Python
-# reference; common/hal/_hdservo.c is the OpenHaptics servo callback.  -ffp-contract=off: no fused multiply-add where Python rounds twice.
+# the same code runs in Python.  common/model/_plant.c is the simulator's physics step (it
+# takes the model's formulas from common/model/omni.h), common/model/_wire.c the datagram
+# decoder and encoder, common/model/_tracefmt.c the trace's CSV formatting (the bytes of
+# np.savetxt), and tests hold each equal to its Python reference; common/hal/_hdservo.c is
+# the OpenHaptics servo callback.  -ffp-contract=off: no fused multiply-add where Python
+# rounds twice.
 #
 # The modules every tick runs (common.model.compiled.MODULES) are compiled with mypyc, a
 # build requirement (pyproject.toml): the same source, made a C extension, about twice as
@@ -18,20 +18,31 @@ import os
 from pathlib import Path
 
 from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
 
 FLAGS = ["-O2", "-ffp-contract=off"]
 HEADERS = ["common/model/omni.h"]
 
 HERE = Path(__file__).resolve().parent
 MANIFEST = HERE / "common" / "model" / "_compiled.json"
+NO_EXTENSIONS = bool(os.environ.get("TELEOP_NO_EXTENSIONS"))
+"""Set by ``make`` for pip's editable install: the package and its dependencies only, the
+extensions then built in place (``setup.py build_ext --inplace``), where a rebuild reuses them."""
+REQUIRED = bool(os.environ.get("TELEOP_REQUIRE_EXTENSIONS"))
+"""Set by ``make`` where a C compiler exists: an extension that does not build stops the build
+(an optional one would leave its previous library in place, in an in-place build)."""
 
 
 def group_module():
-    """common/model/compiled.py (the group and its library's name), read without importing the package."""
+    """common/model/compiled.py (the group and its libraries' names), read without importing the package."""
     spec = importlib.util.spec_from_file_location("_teleop_compiled", HERE / "common" / "model" / "compiled.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+MYPYC: dict = {"extensions": [], "digests": {}}
+"""The mypyc extensions and the hash of each module's source as mypyc read it (for the manifest)."""
 
 
 def mypyc_extensions() -> list[Extension]:
@@ -43,28 +54,66 @@ def mypyc_extensions() -> list[Extension]:
     group = group_module()
     modules = group.MODULES
     paths = [os.path.join(*m.split(".")) + ".py" for m in modules]
-    exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent"] + paths, opt_level="3",
-                    group_name=group.GROUP_LIBRARY)
+    MYPYC["digests"] = {m: hashlib.sha256((HERE / p).read_bytes()).hexdigest() for m, p in zip(modules, paths)}
+    # One extension (a shared library and its shim) per module: an edit recompiles the C of
+    # that module only (mypyc rewrites a generated C file only where its text changed, and
+    # build_ext compiles only a library older than its C).  The calls between the modules stay
+    # native (through each library's table of exported functions), not inlined: measured as
+    # fast as the one-library build (docs/performance.md).  No mypy cache (os.devnull): mypyc
+    # 2.4's incremental mode loses the layout of a cached module's classes (attributes of
+    # float type defined by a bitmap) and fails; without it mypy reads the group afresh, some
+    # seconds.
+    exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent", f"--cache-dir={os.devnull}"] + paths,
+                    opt_level="3", separate=[([p], group.library(m)) for m, p in zip(modules, paths)])
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,
         # as in the kernels (bit-for-bit the arithmetic of the interpreted source)
         ext.extra_compile_args = list(ext.extra_compile_args or []) + ["-ffp-contract=off",
                                                                        "-Wno-error=tautological-compare"]
-        ext.optional = True  # without a C compiler the package installs and runs the source
-    MANIFEST.write_text(json.dumps({"compiler": "mypyc", "modules": {
-        m: hashlib.sha256((HERE / p).read_bytes()).hexdigest() for m, p in zip(modules, paths)}}, indent=1) + "\n")
+        ext.optional = not REQUIRED  # without a C compiler the package installs and runs the source
+    MYPYC["extensions"] = exts
     return exts
 
 
-setup(ext_modules=mypyc_extensions() + [
+class BuildExt(build_ext):
+    """build_ext that writes common/model/_compiled.json after the build, naming only the
+    modules whose extension and library built (or were already up to date): one that failed
+    to compile, optional, is left out, so that it runs from its source rather than as the
+    library a previous build left in place."""
+
+    failed: set[str] = set()
+
+    def build_extension(self, ext):
+        try:
+            super().build_extension(ext)
+        except Exception:
+            self.failed.add(ext.name)
+            raise
+
+    def run(self):
+        super().run()
+        if not MYPYC["extensions"]:
+            return
+        group = group_module()
+        modules = {m: d for m, d in MYPYC["digests"].items()
+                   if m not in self.failed and group.library(m) + "__mypyc" not in self.failed}
+        text = json.dumps({"compiler": "mypyc", "modules": modules}, indent=1) + "\n"
+        MANIFEST.write_text(text)
+        if not self.inplace:  # a wheel: the record goes with the built package too
+            target = Path(self.build_lib) / "common" / "model" / "_compiled.json"
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text)
+
+
+EXTENSIONS = [] if NO_EXTENSIONS else mypyc_extensions() + [
     Extension("common.model._plant", sources=["common/model/_plant.c"], depends=HEADERS,
-              include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
-    Extension("common.model._control", sources=["common/model/_control.c"], depends=HEADERS,
-              include_dirs=["common/model"], optional=True, extra_compile_args=FLAGS),
-    Extension("common.model._wire", sources=["common/model/_wire.c"], optional=True, extra_compile_args=FLAGS),
-    Extension("common.model._tracefmt", sources=["common/model/_tracefmt.c"], optional=True, extra_compile_args=FLAGS),
+              include_dirs=["common/model"], optional=not REQUIRED, extra_compile_args=FLAGS),
+    Extension("common.model._wire", sources=["common/model/_wire.c"], optional=not REQUIRED, extra_compile_args=FLAGS),
+    Extension("common.model._tracefmt", sources=["common/model/_tracefmt.c"], optional=not REQUIRED,
+              extra_compile_args=FLAGS),
     # The OpenHaptics servo callback: optional for the package, required by the openhaptics
     # backend, which names it when it is missing.
-    Extension("common.hal._hdservo", sources=["common/hal/_hdservo.c"], optional=True,
+    Extension("common.hal._hdservo", sources=["common/hal/_hdservo.c"], optional=not REQUIRED,
               extra_compile_args=FLAGS + ["-std=c11"]),
-])
+]
+setup(cmdclass={"build_ext": BuildExt}, ext_modules=EXTENSIONS)

@@ -132,10 +132,12 @@ def test_compiled_files_without_their_record_are_not_trusted(tmp_path):
 
 @needs_build
 def test_a_build_missing_an_extension_of_the_group_runs_the_source(tmp_path):
-    # the shim of each module imports the group's one shared library: without it, no import
-    # of the group would work; the source runs instead
+    # the shim of each module imports its own shared library: without one, that module and
+    # (all or none) the rest of the group run from their source
     pkg = _copy_package(tmp_path)
-    for lib in (pkg / "common").glob("_native__mypyc*"):
+    libs = list((pkg / "common" / "core").glob("_delay__mypyc*"))
+    assert libs, "the build has no library of its own for common.core.delay"
+    for lib in libs:
         lib.unlink()
     r = _probe(pkg)
     assert r.returncode == 0, r.stderr

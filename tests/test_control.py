@@ -119,23 +119,17 @@ def test_ctc_tracks_a_reference_on_the_simulated_device_with_model_error():
     assert worst < math.radians(2.0)
 
 
-def test_compiled_torque_kernel_equals_the_python_reference():
+def test_the_laws_fused_torque_is_eq13_of_eq16s_acceleration():
+    # computed_torque_pd (what the laws call every tick) against the two equations composed
     import random
 
     from common.core import control
 
-    if control._compiled_ctc is None:
-        pytest.skip("the compiled kernel was not built here (no C compiler at install) or TELEOP_PURE_PYTHON is set")
     rng = random.Random(7)
     gains = Gains((400.0, 300.0, 200.0), (40.0, 30.0, 20.0))
     for form in ("christoffel", "printed"):
         model = PhantomOmni(coriolis_form=form)
-        fast, ref = control.torque_kernel(model, gains), control.torque_kernel(model, gains, compiled=False)
-        assert fast.func is control._compiled_ctc and ref.func is control.computed_torque_pd
-        for _ in range(3000):
+        for _ in range(300):
             v = [tuple(rng.uniform(-3, 3) for _ in range(3)) for _ in range(5)]
-            assert fast(*v) == ref(*v)  # bit for bit: same operations in the same order
-            assert ref(*v) == control.computed_torque(model, v[0], v[1], control.pd_acceleration(gains, v[2], v[3], v[4]))
-    with pytest.raises((TypeError, ValueError)):
-        control._compiled_ctc(b"\0" * 80, False, (1.0,) * 3, (1.0,) * 3, (0.0, 0.0), (0.0,) * 3, (0.0,) * 3,
-                              (0.0,) * 3, (0.0,) * 3)
+            fused = control.computed_torque_pd(model.params.k, form == "printed", gains.kp, gains.kd, *v)
+            assert fused == control.computed_torque(model, v[0], v[1], control.pd_acceleration(gains, v[2], v[3], v[4]))

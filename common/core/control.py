@@ -9,19 +9,10 @@ units; the laws hold no clock and no I/O.
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
-from functools import partial
-from typing import Final, Sequence
+from typing import Sequence
 
-from ..model import compiled, kernels
 from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
-
-# the optional compiled kernel (common/model/_control.c): the arithmetic of computed_torque_pd below
-_compiled_ctc: Final = kernels.control.computed_torque_pd if kernels.control is not None else None
-# this module compiled with mypyc: the laws call computed_torque_pd natively, which builds no
-# tuple at all; run from its source, the C kernel is the faster of the two
-_NATIVE: Final = compiled.STATE["mode"] == "compiled"
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -101,22 +92,11 @@ def computed_torque_pd(k: tuple[float, ...], printed: bool, kp: Vec3, kd: Vec3,
                        q: Vec3, qd: Vec3, qdd_ff: Vec3, e: Vec3, ed: Vec3) -> Vec3:
     """Eq 13 with the u of eq 16: M(q) (q''_ff + Kd e' + Kp e) + C(q, q') q' + N(q).
 
-    The reference for the compiled kernel, which has the same arithmetic in the same
-    order (tests/test_control.py holds the two equal).
+    Compiled with mypyc (this module is of the loop's group) the laws call it natively and
+    it builds no tuple at all; the C twin it once had (common/model/_control.c) was bypassed
+    there and is gone (docs/performance.md).
     """
     return _torque(k, printed, q, qd, _pd(kp, kd, qdd_ff, e, ed))
-
-
-def torque_kernel(model: PhantomOmni, gains: Gains, compiled: bool = True):
-    """``computed_torque_pd`` bound to one model and one set of gains: f(q, qd, qdd_ff, e, ed).
-
-    The compiled kernel where it was built (and ``compiled``), else the Python; bound with
-    functools.partial, which adds no Python-level call.
-    """
-    printed = model.coriolis_form == "printed"
-    if compiled and _compiled_ctc is not None:
-        return partial(_compiled_ctc, struct.pack("10d", *model.params.k), printed, gains.kp, gains.kd)
-    return partial(computed_torque_pd, model.params.k, printed, gains.kp, gains.kd)
 
 
 class CTCController:
@@ -156,7 +136,6 @@ class SlaveLaw:
     def __init__(self, model: PhantomOmni, gains: Gains) -> None:
         self.model = model
         self.gains = gains
-        self._torque = torque_kernel(model, gains)
         self._k = model.params.k
         self._printed = model.coriolis_form == "printed"
         self._kp, self._kd = gains.kp, gains.kd
@@ -165,10 +144,7 @@ class SlaveLaw:
         e = (qm[0] - qs[0], qm[1] - qs[1], qm[2] - qs[2])
         ed = (qmd[0] - qsd[0], qmd[1] - qsd[1], qmd[2] - qsd[2])
         edd = (qmdd[0] - qsdd[0], qmdd[1] - qsdd[1], qmdd[2] - qsdd[2])
-        if _NATIVE:
-            tau = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qs, qsd, qmdd, e, ed)
-        else:
-            tau = self._torque(qs, qsd, qmdd, e, ed)
+        tau = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qs, qsd, qmdd, e, ed)
         return SlaveOutput(tau, e, ed, edd)
 
 
@@ -219,7 +195,6 @@ class MasterLaw:
         self.thresholds = thresholds
         self.slave_accel = slave_accel
         self._reconstruct = slave_accel == "reconstructed"
-        self._torque = torque_kernel(model, gains)
         self._k = model.params.k
         self._printed = model.coriolis_form == "printed"
         self._kp, self._kd = gains.kp, gains.kd
@@ -238,10 +213,7 @@ class MasterLaw:
             qsdd = (qmdd_answered[0] - esdd[0], qmdd_answered[1] - esdd[1], qmdd_answered[2] - esdd[2])
         else:
             qsdd = ZERO3
-        if _NATIVE:
-            full = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qm, qmd, qsdd, em, emd)
-        else:
-            full = self._torque(qm, qmd, qsdd, em, emd)
+        full = computed_torque_pd(self._k, self._printed, self._kp, self._kd, qm, qmd, qsdd, em, emd)
         if self._always_n:
             # N̂(θm) at every tick, plus eq 25's remainder on the joints past their threshold
             n = gravity3(self._k, qm[1], qm[2])

@@ -37,8 +37,13 @@ MODULES = ("common.model.dynamics", "common.model.rows", "common.hal.device", "c
            "common.core.schemes", "common.core.side", "common.core.wire", "common.hal.sim.environment",
            "common.hal.sim.motion", "common.hal.sim.operator", "common.hal.sim.plant")
 """The group mypyc compiles (setup.py reads it from here)."""
-GROUP_LIBRARY = "common._native"
-"""The group's shared library (``common/_native__mypyc.*.so``): setup.py's group name."""
+
+
+def library(module: str) -> str:
+    """The shared library mypyc builds for one module of the group (setup.py's group name):
+    ``common.core.side`` -> ``common.core._side`` (``common/core/_side__mypyc.*.so``)."""
+    package, _, name = module.rpartition(".")
+    return f"{package}._{name}"
 
 STATE: dict = {"mode": "source", "reason": "not built with mypyc"}
 """``mode``: ``compiled`` or ``source``; ``reason``: why source, for summaries and logs."""
@@ -79,8 +84,8 @@ def _extension_beside(module: str) -> bool:
     return _extension_exists(source_path(module).with_suffix(""))
 
 
-def _library_built() -> bool:
-    lib = ROOT.joinpath(*GROUP_LIBRARY.split("."))
+def _library_built(module: str) -> bool:
+    lib = ROOT.joinpath(*library(module).split("."))
     return _extension_exists(lib.with_name(lib.name + "__mypyc"))
 
 
@@ -96,7 +101,7 @@ def install() -> None:
     else:
         if built is None:
             reason = "compiled files with no record of their sources"
-        elif not (_library_built() and all(_extension_beside(m) for m in MODULES)):
+        elif not all(_library_built(m) and _extension_beside(m) for m in MODULES):
             reason = "the build is incomplete (an extension of the group did not compile)"
         else:
             changed = [m for m in MODULES if built.get(m) != digest(m)]

@@ -1,8 +1,7 @@
 """The switch between the compiled kernels and their Python references.
 
-``common.model._control`` (computed torque), ``common.model._plant``
-(the simulator's physics step and hand), ``common.model._wire`` (the datagram
-decoder and encoder of ``common.core.wire``) and ``common.model._tracefmt`` (trace rows
+``common.model._plant`` (the simulator's physics step and hand), ``common.model._wire``
+(the datagram decoder and encoder of ``common.core.wire``) and ``common.model._tracefmt`` (trace rows
 as CSV text, for ``common.experiments.trace``; these two live here only because this is
 where the compiled kernels are switched) are optional C extensions built at install
 where a compiler is available; their results are those of the Python code, which stays
@@ -28,8 +27,6 @@ def _load(name: str) -> ModuleType | None:
         return None
 
 
-control: ModuleType | None = _load("_control")
-"""computed_torque_pd; None when not built or disabled."""
 plant: ModuleType | None = _load("_plant")
 """integrate, hand_torque, LAYOUT; None when not built or disabled."""
 wire: ModuleType | None = _load("_wire")
@@ -40,7 +37,6 @@ tracefmt: ModuleType | None = _load("_tracefmt")
 
 def status() -> dict[str, str]:
     """Which arithmetic runs, for summaries and logs."""
-    return {"control": "compiled" if control is not None else "python",
-            "plant": "compiled" if plant is not None else "python",
+    return {"plant": "compiled" if plant is not None else "python",
             "wire": "compiled" if wire is not None else "python",
             "tracefmt": "compiled" if tracefmt is not None else "python"}
