@@ -25,7 +25,7 @@ JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 $(ENV): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet 'setuptools>=64' 'mypy>=1.10,<3'
+	$(PY) -m pip install --quiet --upgrade 'setuptools>=70.1' 'mypy>=1.10,<3'
 	TELEOP_NO_EXTENSIONS=1 $(PY) -m pip install --quiet --no-build-isolation -e '.[test,sweep]'
 	touch $(ENV)
 
