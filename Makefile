@@ -11,6 +11,8 @@ STAMP := $(VENV)/.installed
 
 .PHONY: test test-fast demo study compare compose bench clean
 
+# `make` alone: the build (the environment first if needed)
+.DEFAULT_GOAL := $(STAMP)
 ENV := $(VENV)/.environment
 # where a C compiler exists every extension must build (setup.py then stops at one that does
 # not, rather than leave its previous library in place)
