@@ -9,7 +9,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast demo study compare compose bench clean
+.PHONY: test test-fast test-thorough test-bench lint demo study compare compose bench clean
 
 # `make` alone: the build (the environment first if needed)
 .DEFAULT_GOAL := $(STAMP)
@@ -54,11 +54,25 @@ $(STAMP): $(ENV) setup.py $(C_SOURCES) $(COMPILED_SOURCES)
 	fi
 	touch $(STAMP)
 
-test: $(STAMP)
-	$(PY) -m pytest -q
+# static checks over the whole package, with the configuration in pyproject.toml
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m mypy
+
+# everything but the benchmarks (test-bench), after the static checks
+test: lint
+	$(PY) -m pytest -q -m "not bench"
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m unit
+
+# the property tests with many examples (tests/conftest.py's thorough profile); CI runs it
+test-thorough: $(STAMP)
+	TELEOP_HYPOTHESIS=thorough $(PY) -m pytest -q -m unit
+
+# the benchmark scripts run briefly (tests/test_bench.py): they work and write their JSON
+test-bench: $(STAMP)
+	$(PY) -m pytest -q -m bench
 
 demo: $(STAMP)
 	$(VENV)/bin/teleop-experiment --scenario config/scenarios/paper.yaml --mode realtime --out out/demo

@@ -7,7 +7,6 @@ level and inside functions), so a lazy import cannot hide an upward dependency.
 import ast
 from pathlib import Path
 
-import pytest
 
 
 
@@ -93,25 +92,36 @@ def test_imports_point_down_the_layers_only():
     assert not bad, "\n".join(bad)
 
 
-def test_there_is_no_import_cycle():
-    g = graph()
+def find_cycle(g: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of the graph (its modules, the first repeated at the end), or None."""
     state: dict[str, int] = {}
     stack: list[str] = []
 
     def visit(n):
         state[n] = 1
         stack.append(n)
-        for d in sorted(g[n]):
+        for d in sorted(g.get(n, ())):
             if state.get(d) == 1:
-                raise AssertionError("import cycle: " + " -> ".join(stack[stack.index(d):] + [d]))
+                return stack[stack.index(d):] + [d]
             if d not in state:
-                visit(d)
+                found = visit(d)
+                if found:
+                    return found
         stack.pop()
         state[n] = 2
+        return None
 
     for n in sorted(g):
         if n not in state:
-            visit(n)
+            found = visit(n)
+            if found:
+                return found
+    return None
+
+
+def test_there_is_no_import_cycle():
+    cycle = find_cycle(graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
 def test_the_graph_reader_sees_a_planted_upward_import_and_cycle(tmp_path):
@@ -121,6 +131,16 @@ def test_the_graph_reader_sees_a_planted_upward_import_and_cycle(tmp_path):
     deps = imports_of("common.model.m", src, {"common.experiments.plot"})
     assert deps == {"common.experiments.plot"}
     assert layer("common.model.m") < layer("common.experiments.plot")
+    # a cycle of three modules of one layer, one of its imports inside a function
+    files = {"a": "from . import b\n", "b": "from .c import thing\n", "c": "def f():\n    from .a import x\n"}
+    known = {f"common.core.{n}" for n in files}
+    g = {}
+    for n, text in files.items():
+        (tmp_path / f"{n}.py").write_text(text)
+        g[f"common.core.{n}"] = {d for d in imports_of(f"common.core.{n}", tmp_path / f"{n}.py", known) if d in known}
+    assert find_cycle(g) == ["common.core.a", "common.core.b", "common.core.c", "common.core.a"]
+    del g["common.core.c"]  # the cycle broken: none found
+    assert find_cycle(g) is None
 
 
 def test_no_module_is_long_and_each_says_what_it_owns():

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-pytestmark = pytest.mark.integration
+pytestmark = pytest.mark.bench  # out of `make test`: `make test-bench`
 
 # script, arguments, keys its JSON must have
 RUNS = [

@@ -2,7 +2,9 @@
 of every console script, run for real through the installed console scripts.
 
 The runs below are the record: ``test_every_documented_flag_and_key_is_run`` fails when a
-flag or key is documented (or added to a parser) without a run that uses it.  A flag that
+flag or key is documented (or added to a parser) without a run that uses it.  It reads the
+runs from this module's source (each ``run``/``popen`` call, the flags of its argument list
+and of the lists it unpacks), so it holds alone, whatever ran before it.  A flag that
 is only parsed proves nothing: the status-file crash went out because no run used
 ``--status-file``.
 """
@@ -27,7 +29,6 @@ pytestmark = pytest.mark.integration
 
 BIN = Path(sys.executable).parent
 SHORT = "tests/scenarios/contact_short.yaml"
-RUNS: dict[str, list[list[str]]] = {}  # program -> the argument lists run by this module
 
 
 def free_tcp_port() -> int:
@@ -44,13 +45,11 @@ def script(name: str) -> list[str]:
 
 
 def run(name: str, args: list[str], timeout: float = 120, env=None, **kw) -> subprocess.CompletedProcess:
-    RUNS.setdefault(name, []).append(args)
     return subprocess.run(script(name) + args, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
                           env=env, **kw)
 
 
 def popen(name: str, args: list[str], log: Path) -> subprocess.Popen:
-    RUNS.setdefault(name, []).append(args)
     return subprocess.Popen(script(name) + args, cwd=ROOT, stdout=open(log, "w"), stderr=subprocess.STDOUT)
 
 
@@ -331,10 +330,42 @@ def _parser_flags() -> dict[str, set[str]]:
     return out
 
 
+def _flags_run_by_this_module() -> dict[str, set[str]]:
+    """program -> the flags its ``run``/``popen`` calls in this module pass: the string
+    constants starting with ``--`` in the call's argument list, and in each list it unpacks
+    (``*common``) as assigned in the same function."""
+    import ast
+    tree = ast.parse(Path(__file__).read_text())
+    used: dict[str, set[str]] = {}
+
+    def flags(node) -> set[str]:
+        return {n.value for n in ast.walk(node) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+                and n.value.startswith("--")}
+
+    for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef)):
+        lists = {t.id: a.value for a in ast.walk(fn) if isinstance(a, ast.Assign) for t in a.targets
+                 if isinstance(t, ast.Name)}
+        for call in ast.walk(fn):
+            if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and call.func.id in ("run", "popen")
+                    and len(call.args) >= 2 and isinstance(call.args[0], ast.Constant)):
+                continue
+            found = flags(call.args[1])
+            for star in (n for n in ast.walk(call.args[1]) if isinstance(n, ast.Starred)):
+                if isinstance(star.value, ast.Name) and star.value.id in lists:
+                    found |= flags(lists[star.value.id])
+            used.setdefault(call.args[0].value, set()).update(found)
+    return used
+
+
+def test_the_record_of_runs_is_read_from_the_calls():
+    used = _flags_run_by_this_module()
+    # a flag in the call's own list, and one in a list it unpacks (the daemons' *common)
+    assert "--insecure" in used["teleop-master"] and "--scheme" in used["teleop-slave"]
+    assert "--compare-gravity" in used["teleop-study"] and "--compare-gravity" not in used["teleop-experiment"]
+
+
 def test_every_documented_flag_and_key_is_run():
-    if not RUNS:
-        pytest.skip("run with the rest of this module: the record of runs is filled by the tests above")
-    used = {prog: {a for args in runs for a in args if a.startswith("--")} for prog, runs in RUNS.items()}
+    used = _flags_run_by_this_module()
     used["daemons"] = used.get("teleop-master", set()) | used.get("teleop-slave", set())
     everything = set().union(*used.values())
     missing = sorted(_documented_flags() - everything)

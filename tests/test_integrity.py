@@ -6,7 +6,6 @@ link would.  Without a key: the CRC catches corruption, the plausibility bounds 
 a rewriting relay re-checksums.
 """
 
-import math
 import random
 import subprocess
 import sys
@@ -16,7 +15,7 @@ import zlib
 import msgpack
 import pytest
 
-from daemons import ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait
+from daemons import ROOT, Relay, column, free_udp_port, start, start_pair_through, summary, wait
 
 pytestmark = pytest.mark.integration
 

@@ -3,7 +3,6 @@ the progress bar on a terminal and plain lines in a pipe."""
 
 import json
 import re
-import os
 import signal
 import socket
 import subprocess

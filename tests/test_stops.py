@@ -5,7 +5,6 @@ lower and upper stop, the shoulder's upper stop, the elbow's relative stops (q3 
 corners where two are hit at once; with restitution 0 (the default) and random ones.
 """
 
-import math
 import random
 
 import numpy as np

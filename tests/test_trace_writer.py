@@ -50,15 +50,22 @@ def test_figures_are_drawn_by_the_writer(tmp_path):
 
 
 def test_a_run_killed_midway_leaves_its_rows_in_a_partial_file_and_no_trace_csv(tmp_path):
+    # a run that cannot end before the kill: paper.yaml made an hour long (at some 50x real
+    # time, over a minute of work); the kill comes once the partial file shows progress
+    text = (ROOT / "config/scenarios/paper.yaml").read_text()
+    assert "\nduration_s: 45\n" in text
+    long_run = tmp_path / "paper_hour.yaml"
+    long_run.write_text(text.replace("\nduration_s: 45\n", "\nduration_s: 3600\n"))
     out = tmp_path / "run"
-    p = _cli(out, "--no-figures", scenario="config/scenarios/paper.yaml", wait=False)
+    p = _cli(out, "--no-figures", scenario=str(long_run), wait=False)
     partial = out / "trace.csv.partial"
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 60 and (not partial.exists() or partial.stat().st_size < 200_000):
+    while time.monotonic() - t0 < 120 and (not partial.exists() or partial.stat().st_size < 200_000):
+        assert p.poll() is None, f"the run ended before the kill: {p.communicate()[1][-2000:]!r}"
         time.sleep(0.02)
-    assert partial.exists(), "the writer never started"
+    assert partial.exists() and partial.stat().st_size >= 200_000, "the writer never showed progress"
     os.kill(p.pid, signal.SIGKILL)
-    p.wait(timeout=30)
+    assert p.wait(timeout=30) == -signal.SIGKILL  # killed, not finished
     deadline = time.monotonic() + 30  # the writer sees the pipe close and stops
     while time.monotonic() < deadline and _writer_alive(out):
         time.sleep(0.05)

@@ -31,7 +31,7 @@ from .events import (DataReceived, ErrorsReceived, Event, LinkDown, LinkUp, Peer
                      Rejected, StateReceived)
 from .messages import MasterState, SlaveErrors
 from .plausibility import Bounds
-from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, LENGTHS, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
+from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
                    decode, decode_sealed, encode, version_of)
 
 __all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS",

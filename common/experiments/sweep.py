@@ -41,7 +41,7 @@ from pathlib import Path
 import yaml
 
 from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
-from .sweep_report import METRICS, heatmaps, write_report, write_results
+from .sweep_report import heatmaps, write_report, write_results
 
 RUN_KEYS = ("jitter_ms", "loss", "seed")          # arguments of run_virtual, not YAML
 SCENARIO_TOP = ("name", "duration_s", "delay_ms", "startup_s", "operator", "obstacles", "model_error",
