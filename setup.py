@@ -63,7 +63,9 @@ def mypyc_extensions() -> list[Extension]:
     # 2.4's incremental mode loses the layout of a cached module's classes (attributes of
     # float type defined by a bitmap) and fails; without it mypy reads the group afresh, some
     # seconds.
-    exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent", f"--cache-dir={os.devnull}"] + paths,
+    # --config-file= : not pyproject.toml's [tool.mypy], which is make lint's check of the whole package
+    exts = mypycify(["--config-file=", "--ignore-missing-imports", "--follow-imports=silent",
+                     f"--cache-dir={os.devnull}"] + paths,
                     opt_level="3", separate=[([p], group.library(m)) for m, p in zip(modules, paths)])
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,

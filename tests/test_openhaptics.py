@@ -14,7 +14,8 @@ import fakehd
 from daemons import ROOT, free_udp_port, read_csv
 from fakehd import Fake
 from common.hal import hdapi
-from common.hal.device import DeviceError, Lifecycle, Status, make_device
+from common.hal.backends import make_device
+from common.hal.device import DeviceError, Lifecycle, Status
 from common.hal.openhaptics import JointMap, OpenHapticsOmni
 
 

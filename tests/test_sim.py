@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from common.model.dynamics import PhantomOmni, tip_position
-from common.hal.device import TRANSITIONS, DeviceError, Lifecycle, Status, make_device
+from common.hal.backends import make_device
+from common.hal.device import TRANSITIONS, DeviceError, Lifecycle, Status
 from common.hal.sim.motion import ReferenceMotion
 from common.hal.sim.environment import HandImpedance, JointWall, Obstacles, Operator, Sponge
 from common.hal.sim.plant import SimulatedOmni

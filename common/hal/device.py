@@ -1,4 +1,5 @@
-"""The device interface every backend implements, its lifecycle, and the backend registry.
+"""The device interface every backend implements and its lifecycle (the registry of backends:
+``common.hal.backends``).
 
 Lifecycle (after ros2_control's hardware_interface)::
 
@@ -19,7 +20,6 @@ its device's units at its own edge (OpenHaptics: mN*m).
 from __future__ import annotations
 
 import enum
-import importlib
 import math
 from typing import Any, Callable, ClassVar, Final
 
@@ -216,25 +216,3 @@ class Device:
 
     def _on_shutdown(self) -> None:
         pass
-
-
-# Backends by name, imported only when asked for (python-can style), so a
-# machine without OpenHaptics never imports its binding.
-BACKENDS: Final[dict[str, str]] = {
-    "simulated": "common.hal.sim.plant:SimulatedOmni",
-    "openhaptics": "common.hal.openhaptics:OpenHapticsOmni",
-}
-
-
-def backend_class(name: str) -> Callable[..., Device]:
-    try:
-        target = BACKENDS[name]
-    except KeyError:
-        raise DeviceError(f"unknown device backend {name!r}; known: {', '.join(sorted(BACKENDS))}") from None
-    module_name, _, attr = target.partition(":")
-    module = importlib.import_module(module_name)
-    return getattr(module, attr)
-
-
-def make_device(name: str, **kwargs: Any) -> Device:
-    return backend_class(name)(**kwargs)

@@ -1,9 +1,9 @@
 """Build one side (core, endpoint, device) from its settings and the scenario.
 
 Shared by the daemons and the virtual runner so that both run the same objects with the
-same settings.  The device comes from the HAL's registry by name: the simulated backend's
-module is imported only when it is chosen; the environment it hosts (the scenario's
-obstacles or operator) is built here from the scenario.
+same settings.  The device comes from the HAL's registry of plug-ins by name
+(``common.hal.backends``, the entry points ``omni_teleop.devices``): each backend builds its
+own device from its own settings, and its module is imported only when it is chosen.
 """
 
 from __future__ import annotations
@@ -13,15 +13,15 @@ import logging
 from ..core.cores import MasterCore, SlaveCore
 from ..core.protocol import Endpoint
 from ..core.side import MasterSide, SlaveSide
-from ..hal.device import Device, make_device
-from ..hal.sim.environment import Obstacles, Operator
+from ..hal import backends
+from ..hal.device import Device
 from .scenario import Scenario
 from .side import SideConfig
 
 
 def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
     model = cfg.model.build()  # the controller's model: the paper's, without the plant's error
-    limit = (cfg.openhaptics if cfg.backend == "openhaptics" else cfg.simulated).torque_limit
+    limit = backends.backend(cfg.backend).torque_limit(cfg.device)
     if cfg.role == "master":
         return MasterCore(model, cfg.gains, cfg.thresholds, cfg.estimator_bandwidth_hz,
                           gravity_compensation=cfg.gravity_compensation, scheme=cfg.scheme, torque_limit=limit)
@@ -30,39 +30,9 @@ def build_core(cfg: SideConfig) -> MasterCore | SlaveCore:
 
 
 def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0) -> Device:
-    """The device of ``cfg.backend``; a simulated one hosts the scenario's environment."""
-    if cfg.backend == "openhaptics":
-        oh = cfg.openhaptics
-        from ..hal.openhaptics import JointMap
-        return make_device("openhaptics", library=oh.library, device_name=oh.device_name,
-                           torque_limit=oh.torque_limit,
-                           joint_map=JointMap(oh.joint_sign, oh.joint_offset, oh.elbow),
-                           watchdog_ms=oh.watchdog_ms, ramp_ms=oh.ramp_ms, recover_ms=oh.recover_ms,
-                           calibration_timeout_s=oh.calibration_timeout_s, servo_rt_priority=oh.servo_rt_priority)
-    me = scenario.model_error if scenario is not None else None
-    plant = cfg.model.build(me.k_scale if me is not None else None)
-    if cfg.role == "master":
-        if scenario is None:
-            env = None
-        elif scenario.operator_model == "reactive":
-            from ..hal.sim.operator import reactive_from
-            env = reactive_from(scenario.motion, scenario.hand, plant.params, scenario.reactive,
-                                1.0 / cfg.rate_hz, scenario.duration_s)
-        else:
-            env = Operator(scenario.motion, scenario.hand, plant.params, resample_s=1.0 / cfg.rate_hz,
-                           duration_s=scenario.duration_s)
-        q0 = scenario.motion.start_position if scenario is not None else (0.0, 0.3, 0.3)
-    else:
-        env = Obstacles(scenario.obstacles) if scenario is not None else None
-        q0 = scenario.slave_start if scenario is not None else (0.0, 0.3, 0.3)
-    kwargs = {}
-    if me is not None:
-        kwargs = {"viscous": me.viscous, "coulomb": me.coulomb}
-    sim = cfg.simulated
-    return make_device("simulated", plant=plant, q0=q0, rate_hz=cfg.rate_hz, substeps=sim.substeps,
-                       encoder_quantum=sim.encoder_quantum, torque_limit=sim.torque_limit,
-                       restitution=sim.restitution,
-                       environment=env, t0=t0, **kwargs)
+    """The device of ``cfg.backend``, built by its plug-in from its settings (a simulated one
+    hosts the scenario's environment)."""
+    return backends.backend(cfg.backend).build(cfg.device, cfg, scenario, t0)
 
 
 def build_side(cfg: SideConfig, endpoint: Endpoint, device: Device, log: logging.Logger | None = None,

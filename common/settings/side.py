@@ -7,13 +7,15 @@ section is read by ``common.settings.network``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..core.control import Gains, Thresholds
 from ..core.schemes import SCHEMES, SchemeSettings, TdpaSettings, WaveSettings
-from ..hal.device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT
+from ..hal import backends
+from ..hal.openhaptics_backend import OpenHapticsSettings
+from ..hal.simulated import SimDeviceSettings
 from ..model.dynamics import OmniParameters, PhantomOmni
 from .reader import ConfigError, Section, load_yaml
 
@@ -33,29 +35,6 @@ class ModelSettings:
 
 
 @dataclass(frozen=True)
-class SimDeviceSettings:
-    substeps: int = 2
-    encoder_quantum: float = DEFAULT_ENCODER_QUANTUM
-    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
-    restitution: float = 0.0
-
-
-@dataclass(frozen=True)
-class OpenHapticsSettings:
-    library: str | None = None        # path to libHD.so; else $TELEOP_LIBHD, else the loader's search
-    device_name: str | None = None    # None: HD_DEFAULT_DEVICE
-    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
-    joint_sign: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    joint_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)   # rad
-    elbow: str = "absolute"           # absolute (as libHD reports it) | relative
-    watchdog_ms: float = 20.0         # the servo ramps the torque to zero when not refreshed this long
-    ramp_ms: float = 20.0
-    recover_ms: float = 100.0         # torque back from zero over this after a device error
-    calibration_timeout_s: float = 30.0
-    servo_rt_priority: int = 60       # SCHED_FIFO for libHD's servo thread where it runs at ordinary priority
-
-
-@dataclass(frozen=True)
 class SideConfig:
     role: str
     path: str
@@ -68,9 +47,23 @@ class SideConfig:
     scheme: SchemeSettings = field(default_factory=SchemeSettings)
     model: ModelSettings = field(default_factory=ModelSettings)
     backend: str = "simulated"
-    simulated: SimDeviceSettings = field(default_factory=SimDeviceSettings)
-    openhaptics: OpenHapticsSettings = field(default_factory=OpenHapticsSettings)
+    devices: dict[str, Any] = field(default_factory=dict)
+    """Each registered backend's settings (``device.<name>``, read by its plug-in), by name."""
     extra: dict = field(default_factory=dict)
+
+    @property
+    def device(self) -> Any:
+        """The chosen backend's settings."""
+        return self.devices[self.backend] if self.backend in self.devices else \
+            backends.backend(self.backend).read_settings(Section({}, self.path, f"device.{self.backend}"))
+
+    @property
+    def simulated(self) -> SimDeviceSettings:
+        return self.devices.get("simulated") or SimDeviceSettings()
+
+    @property
+    def openhaptics(self) -> OpenHapticsSettings:
+        return self.devices.get("openhaptics") or OpenHapticsSettings()
 
 
 def _read_model(sec: Section) -> ModelSettings:
@@ -80,9 +73,6 @@ def _read_model(sec: Section) -> ModelSettings:
     )
     sec.done()
     return m
-
-
-MAX_TORQUE = 1.0  # N*m per joint: over twice what a Phantom Omni's motors give (about 0.45)
 
 
 def _check_gains(path, model: PhantomOmni, kp, kd, torque_limit) -> None:
@@ -147,48 +137,13 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         raise ConfigError(path, "estimator.bandwidth_hz", f"must be below half the rate ({rate / 2} Hz), got {bw}")
     model = _read_model(top.section("model"))
     dev = top.section("device")
-    backend = dev.string("backend", "simulated", choices=("simulated", "openhaptics"))
-    sim = dev.section("simulated")
-    sim_s = SimDeviceSettings(
-        substeps=int(sim.number("substeps", 2, positive=True, integer=True, maximum=64)),
-        encoder_quantum=sim.number("encoder_quantum", DEFAULT_ENCODER_QUANTUM, nonneg=True, maximum=0.01),
-        torque_limit=sim.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
-                                maximum=MAX_TORQUE),
-        restitution=sim.number("restitution", 0.0, nonneg=True, maximum=1.0),
-    )
-    sim.done()
-    oh = dev.section("openhaptics")
-    jm = oh.section("joint_map")
-    sign = jm.vector("sign", default=[1, 1, 1])
-    for i, v in enumerate(sign):
-        if v not in (1.0, -1.0):
-            raise ConfigError(path, f"device.openhaptics.joint_map.sign[{i}]", f"must be 1 or -1, got {v:g}")
-    joint_map = dict(joint_sign=sign, joint_offset=jm.vector("offset_deg", default=[0, 0, 0], maximum=180.0),
-                     elbow=jm.string("elbow", "absolute", choices=("absolute", "relative")))
-    jm.done()
-    joint_map["joint_offset"] = tuple(math.radians(v) for v in joint_map["joint_offset"])
-    OH = OpenHapticsSettings()  # its defaults
-    oh_s = OpenHapticsSettings(
-        library=oh.string("library", None),
-        device_name=oh.string("device_name", None),
-        torque_limit=oh.vector("torque_limit", default=list(DEFAULT_TORQUE_LIMIT), positive=True,
-                               maximum=MAX_TORQUE),
-        watchdog_ms=oh.number("watchdog_ms", OH.watchdog_ms, positive=True, maximum=200.0),
-        ramp_ms=oh.number("ramp_ms", OH.ramp_ms, nonneg=True, maximum=1000.0),
-        recover_ms=oh.number("recover_ms", OH.recover_ms, nonneg=True, maximum=5000.0),
-        calibration_timeout_s=oh.number("calibration_timeout_s", OH.calibration_timeout_s, positive=True,
-                                        maximum=3600.0),
-        servo_rt_priority=int(oh.number("servo_rt_priority", OH.servo_rt_priority, nonneg=True, maximum=99,
-                                        integer=True)),
-        **joint_map,
-    )
-    oh.done()
+    names = backends.names()  # the registry's (entry points omni_teleop.devices)
+    backend = dev.string("backend", "simulated", choices=names)
+    devices = {name: backends.backend(name).read_settings(dev.section(name)) for name in names}
     dev.done()
-    limit = (oh_s if backend == "openhaptics" else sim_s).torque_limit
-    _check_gains(path, model.build(), kp, kd, limit)
+    _check_gains(path, model.build(), kp, kd, backends.backend(backend).torque_limit(devices[backend]))
     extra = {name: top.section(name) for name in extra_sections}  # handed back raw, checked by their reader
     top.done()
     return SideConfig(role=role, path=str(path), rate_hz=rate, gains=Gains(kp, kd), thresholds=thresholds,
                       estimator_bandwidth_hz=bw, hold_damping=hold, gravity_compensation=gravity, scheme=schemes,
-                      model=model, backend=backend,
-                      simulated=sim_s, openhaptics=oh_s, extra=extra)
+                      model=model, backend=backend, devices=devices, extra=extra)

@@ -1,0 +1,89 @@
+"""The device backends as plug-ins: the entry-point group ``omni_teleop.devices`` and the base class.
+
+A backend is one module holding a ``DeviceBackend`` (its name, its settings schema, how it
+builds its device from them) and one entry point naming it, after python-can's backends::
+
+    [project.entry-points."omni_teleop.devices"]
+    simulated = "common.hal.simulated:BACKEND"
+
+Every registered backend's section of a side's YAML (``device.<name>``) is read by its own
+``read_settings`` and the choices of ``device.backend`` are the registry's names, so that a
+new backend touches no central file.  The plug-in modules stay light: the device class, and
+whatever binding it needs (libHD's, for openhaptics), is imported only when the backend is
+chosen.  This package's own backends are also known without its metadata installed (a
+source tree on PYTHONPATH), by the same names (``BUILTIN``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .device import Device, DeviceError, Vec3
+
+GROUP = "omni_teleop.devices"
+BUILTIN = {"simulated": "common.hal.simulated:BACKEND", "openhaptics": "common.hal.openhaptics_backend:BACKEND"}
+"""This package's own entry points (pyproject.toml), for a tree run without its metadata installed."""
+
+MAX_TORQUE = 1.0
+"""N*m per joint, the most a backend's torque_limit may say: over twice what a Phantom Omni's
+motors give (about 0.45)."""
+
+_FOUND: dict[str, str] = {}
+
+
+class DeviceBackend:
+    """What a backend tells the settings and the side's builder.  ``section`` below is the
+    YAML reader's section ``device.<name>`` (common.settings.reader.Section: ``number``,
+    ``vector``, ``string``, ``boolean``, ``section``, ``error``), handed in by the settings."""
+
+    name = ""
+
+    def read_settings(self, section: Any) -> Any:
+        """The backend's typed, frozen settings from its YAML section (every key checked,
+        defaults where absent); the reader refuses keys it did not ask for."""
+        raise NotImplementedError
+
+    def torque_limit(self, settings: Any) -> Vec3:
+        """The joints' torque limits in these settings, N*m (the gains are checked against them)."""
+        return settings.torque_limit
+
+    def build(self, settings: Any, side: Any, scenario: Any, t0: float) -> Device:
+        """The device, unconfigured, for one side (``side``: its SideConfig, for role, rate and
+        model; ``scenario``: the scenario or None, for a backend that hosts an environment)."""
+        raise NotImplementedError
+
+    def device_class(self) -> type[Device]:
+        """The device class, imported now (``make_device``)."""
+        raise NotImplementedError
+
+
+def registered() -> dict[str, str]:
+    """Backend name -> ``module:attribute`` of its plug-in, from the entry points (nothing imported)."""
+    if not _FOUND:
+        from importlib.metadata import entry_points
+        _FOUND.update(BUILTIN)  # overridden by the installed metadata's own entries, if any
+        _FOUND.update({ep.name: ep.value for ep in entry_points(group=GROUP)})
+    return dict(_FOUND)
+
+
+def names() -> tuple[str, ...]:
+    """The choices of ``device.backend``."""
+    return tuple(sorted(registered()))
+
+
+def backend(name: str) -> DeviceBackend:
+    try:
+        target = registered()[name]
+    except KeyError:
+        raise DeviceError(f"unknown device backend {name!r}; known: {', '.join(names())}") from None
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def backend_class(name: str) -> type[Device]:
+    return backend(name).device_class()
+
+
+def make_device(name: str, **kwargs: Any) -> Device:
+    return backend_class(name)(**kwargs)
