@@ -11,7 +11,10 @@ Every registered backend's section of a side's YAML (``device.<name>``) is read 
 new backend touches no central file.  The plug-in modules stay light: the device class, and
 whatever binding it needs (libHD's, for openhaptics), is imported only when the backend is
 chosen.  This package's own backends are also known without its metadata installed (a
-source tree on PYTHONPATH), by the same names (``BUILTIN``).
+source tree on PYTHONPATH), by the same names (``BUILTIN``), and found without reading the
+entry points at all: importing importlib.metadata and scanning every installed
+distribution costs a command some 25 ms, a few per cent of a virtual run's whole command,
+paid only when a name outside this package is asked for.
 """
 
 from __future__ import annotations
@@ -62,19 +65,22 @@ def registered() -> dict[str, str]:
     """Backend name -> ``module:attribute`` of its plug-in, from the entry points (nothing imported)."""
     if not _FOUND:
         from importlib.metadata import entry_points
-        _FOUND.update(BUILTIN)  # overridden by the installed metadata's own entries, if any
         _FOUND.update({ep.name: ep.value for ep in entry_points(group=GROUP)})
+        _FOUND.update(BUILTIN)  # this package's names are its own
     return dict(_FOUND)
 
 
-def names() -> tuple[str, ...]:
-    """The choices of ``device.backend``."""
+def names(wanted: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The choices of ``device.backend``: every registered backend; where all of ``wanted``
+    are this package's own, just those (the entry points unread)."""
+    if wanted and all(w in BUILTIN for w in wanted):
+        return tuple(sorted(BUILTIN))
     return tuple(sorted(registered()))
 
 
 def backend(name: str) -> DeviceBackend:
     try:
-        target = registered()[name]
+        target = BUILTIN[name] if name in BUILTIN else registered()[name]
     except KeyError:
         raise DeviceError(f"unknown device backend {name!r}; known: {', '.join(names())}") from None
     module_name, _, attr = target.partition(":")

@@ -137,7 +137,10 @@ def load_side_config(path: str | Path, role: str, *, extra_sections: tuple[str, 
         raise ConfigError(path, "estimator.bandwidth_hz", f"must be below half the rate ({rate / 2} Hz), got {bw}")
     model = _read_model(top.section("model"))
     dev = top.section("device")
-    names = backends.names()  # the registry's (entry points omni_teleop.devices)
+    # the registry's names (entry points omni_teleop.devices), read only where the file names
+    # a backend, or has a section, outside this package's own
+    asked = tuple(str(k) for k in dev.data if k != "backend") + (str(dev.data.get("backend", "simulated")),)
+    names = backends.names(asked)
     backend = dev.string("backend", "simulated", choices=names)
     devices = {name: backends.backend(name).read_settings(dev.section(name)) for name in names}
     dev.done()
