@@ -293,8 +293,10 @@ def test_the_sweep_with_every_flag(tmp_path):
 
 
 # flags of other programs that the docs name: dockerd's real-time budget; Dask's scheduler and
-# worker commands (run for real by test_the_sweep_with_every_flag and tests/test_sweep.py)
-OTHER_PROGRAMS = {"--cpu-rt-runtime", "--host", "--port", "--nworkers", "--nthreads"}
+# worker commands (run for real by test_the_sweep_with_every_flag and tests/test_sweep.py);
+# setup.py's build_ext and mypy's, as make runs them (docs/performance.md)
+OTHER_PROGRAMS = {"--cpu-rt-runtime", "--host", "--port", "--nworkers", "--nthreads", "--inplace", "--parallel",
+                  "--cache-dir"}
 
 
 def _documented_flags() -> set[str]:
