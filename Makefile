@@ -59,9 +59,12 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m mypy
 
-# everything but the benchmarks (test-bench), after the static checks
+# everything but the benchmarks (test-bench), after the static checks; the test files on
+# TEST_JOBS workers (pytest-xdist), each file whole on one (its module fixtures once): most
+# of the suite is daemons running in real time, which two workers overlap (6.5 min -> 3.5 here)
+TEST_JOBS ?= 2
 test: lint
-	$(PY) -m pytest -q -m "not bench"
+	$(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m unit
