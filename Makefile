@@ -9,7 +9,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast demo study compare compose bench clean web chromium
+.PHONY: test test-fast test-thorough test-bench lint demo study compare compose bench clean web chromium
 
 # the browser master's page: three.js from the npm registry at the version web/package-lock.json
 # pins (npm ci checks its integrity hash), copied into the package's static directory; no CDN
@@ -29,28 +29,48 @@ chromium:
 	  { command -v apt-get >/dev/null 2>&1 && (apt-get update -q && apt-get install -y -q chromium) || \
 	    echo "make: no chromium and no apt-get: the browser tests will skip"; }
 
-# the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours): an edit
-# rebuilds them; until then they run from their source, with a warning
-COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
+# `make` alone: the build (the environment first if needed)
+.DEFAULT_GOAL := $(STAMP)
+ENV := $(VENV)/.environment
+# where a C compiler exists every extension must build (setup.py then stops at one that does
+# not, rather than leave its previous library in place)
+REQUIRE := $(if $(shell command -v "$${CC:-cc}" 2>/dev/null),TELEOP_REQUIRE_EXTENSIONS=1)
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-$(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c $(COMPILED_SOURCES)
-	@echo "make: installing into $(VENV): pip, the project with its test and sweep extras, its C kernels and"
-	@echo "      the control loop's modules compiled with mypyc. The first time takes some 5 minutes on a"
-	@echo "      2-core machine (mypyc compiles for most of it, quietly); later makes skip it until a source changes."
+# The environment: a venv, the project's dependencies, the project itself editable, and the
+# build requirements (setuptools, mypy for mypyc) installed in it, so that the build below runs
+# in place in this environment rather than in a new isolated one each time.  Remade only when
+# pyproject.toml changes.  TELEOP_NO_EXTENSIONS: pip's editable install builds in a temporary
+# directory, which the in-place build could not reuse; the extensions are left to it.
+$(ENV): pyproject.toml
+	@echo "make: creating the environment in $(VENV): pip, the build requirements, the project's dependencies"
+	@echo "      with its test and sweep extras (about 2 minutes the first time; again only when pyproject.toml changes)"
 	$(PYTHON) -m venv $(VENV)
 	@echo "make: [1/4] upgrading pip (some 10 s)"
 	$(PY) -m pip install --quiet --upgrade pip
-	@# the optional C extensions built in place before: gone first, so that one that no longer
-	@# builds cannot hide behind its old library (the check below then names it)
-	rm -f common/model/_plant.*.so common/model/_control.*.so common/model/_wire.*.so common/model/_tracefmt.*.so common/hal/_hdservo.*.so
-	@echo "make: [2/4] the dependencies and the project, its C kernels and mypyc modules compiled (some 4 minutes)"
-	$(PY) -m pip install --quiet -e '.[test,sweep]'
-	@echo "make: [3/4] writing the bytecode"
+	@echo "make: [2/4] the build requirements and the dependencies (pip, quietly)"
+	$(PY) -m pip install --quiet --upgrade 'setuptools>=77' 'mypy>=1.10,<3'
+	TELEOP_NO_EXTENSIONS=1 $(PY) -m pip install --quiet --no-build-isolation -e '.[test,sweep]'
+	touch $(ENV)
+
+# the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours) and the C
+# kernels: an edit rebuilds in place what it changed, and nothing else.  mypyc compiles each
+# module to a C extension of its own and rewrites a generated C file only where its text
+# changed; build_ext compiles only a library older than its C (a one-line edit of one
+# module: about 15 s here, docs/performance.md).  Until then an edited module runs from its
+# source, with a warning.
+COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
+C_SOURCES := common/model/_plant.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c
+
+$(STAMP): $(ENV) setup.py $(C_SOURCES) $(COMPILED_SOURCES)
+	@echo "make: [3/4] the C kernels and the control loop's modules compiled in place (mypyc; some 2 minutes the"
+	@echo "      first time on a 2-core machine, seconds after an edit of one module)"
+	$(REQUIRE) $(PY) setup.py --quiet build_ext --inplace --parallel $(JOBS)
+	@echo "make: [4/4] writing the bytecode, checking that everything compiled"
 	@# the project's bytecode written once: where PYTHONDONTWRITEBYTECODE is set (as on this
 	@# project's machines) every command would compile its modules again, some 20 ms a start
 	@# (Python still checks each file's time stamp: an edited module is compiled afresh)
 	$(PY) -m compileall -q common master slave
-	@echo "make: [4/4] checking that the compiled parts load"
 	@# the C kernels are optional, but where a compiler exists they must have been built
 	@if command -v "$${CC:-cc}" >/dev/null 2>&1; then \
 	  $(PY) -c "from common.model import kernels; import sys; s = kernels.status(); print('kernels:', s); sys.exit(0 if set(s.values()) == {'compiled'} or kernels.PURE_PYTHON else 'a C compiler is here but the kernels did not build')" || exit 1; \
@@ -60,11 +80,28 @@ $(STAMP): pyproject.toml setup.py common/model/_plant.c common/model/_control.c 
 	touch $(STAMP)
 	@echo "make: installed in $(VENV)"
 
-test: $(STAMP) web chromium
-	$(PY) -m pytest -q
+# static checks over the whole package, with the configuration in pyproject.toml
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m mypy
+
+# everything but the benchmarks (test-bench), after the static checks; the test files on
+# TEST_JOBS workers (pytest-xdist), each file whole on one (its module fixtures once): most
+# of the suite is daemons running in real time, which two workers overlap (6.5 min -> 3.5 here)
+TEST_JOBS ?= 2
+test: lint web chromium
+	$(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile
 
 test-fast: $(STAMP) web
 	$(PY) -m pytest -q -m unit
+
+# the property tests with many examples (tests/conftest.py's thorough profile); CI runs it
+test-thorough: $(STAMP)
+	TELEOP_HYPOTHESIS=thorough $(PY) -m pytest -q -m unit
+
+# the benchmark scripts run briefly (tests/test_bench.py): they work and write their JSON
+test-bench: $(STAMP)
+	$(PY) -m pytest -q -m bench
 
 # make demo FOXGLOVE_PORT=8765: both sides live in Foxglove on ws://127.0.0.1:8765 (docs/recording.md)
 FOXGLOVE_PORT ?=
@@ -112,4 +149,5 @@ bench: $(STAMP)
 	$(PY) bench/interruptions.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build common/model/*.so web/node_modules $(WEB_VENDOR)
+	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json web/node_modules $(WEB_VENDOR)
+	find common -name '*.so' -delete

@@ -8,7 +8,6 @@ The energy is measured from outside: T + V of the plant's model (PhantomOmni's
 kinetic_energy and potential_energy, numpy) at the positions and velocities before and after.
 """
 
-import math
 import random
 
 import numpy as np

@@ -131,7 +131,7 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
         http = _hostport(Section({}, "command line", overlay={"http": http_flag}, overlay_names={"http": "--http"}),
                          "http", "")
     elif cfg.backend == "browser":
-        http = cfg.browser.http
+        http = cfg.device.http  # device.browser.http
     if http is not None and not is_loopback(http[0]) and net.key_file is None and not args.http_insecure:
         raise StartError(f"refusing to serve the browser page on {http[0]} without the pair's key: give --key-file "
                          "(or network.key_file; the page then needs the token the log prints), or --http-insecure")

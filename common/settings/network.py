@@ -105,20 +105,7 @@ def read_key(path: str, source: str, name: str = "key_file") -> bytes:
 
 
 def _hostport(sec: Section, key: str, default: str) -> tuple[str, int]:
-    text = sec.string(key, default)
-    if ":" not in text:
-        raise sec.error(key, f"must be HOST:PORT, got {text!r}")
-    host, _, port = text.rpartition(":")
-    host = host.strip("[]")
-    try:
-        p = int(port)
-    except ValueError:
-        raise sec.error(key, f"port must be an integer, got {port!r}") from None
-    if not 0 < p < 65536:
-        raise sec.error(key, f"port must be 1..65535, got {p}")
-    if not host:
-        raise sec.error(key, "host is empty")
-    return host, p
+    return sec.hostport(key, default)
 
 
 def _outage(sec: Section, key: str, v: Any) -> tuple[float, float]:

@@ -213,6 +213,23 @@ class Section:
             raise self.error(key, f"must be true or false, got {v!r}")
         return v
 
+    def hostport(self, key: str, default: str) -> tuple[str, int]:
+        """``HOST:PORT`` (an IPv6 host in brackets or not): the host and the port, 1..65535."""
+        text = self.string(key, default)
+        if ":" not in text:
+            raise self.error(key, f"must be HOST:PORT, got {text!r}")
+        host, _, port = text.rpartition(":")
+        host = host.strip("[]")
+        try:
+            p = int(port)
+        except ValueError:
+            raise self.error(key, f"port must be an integer, got {port!r}") from None
+        if not 0 < p < 65536:
+            raise self.error(key, f"port must be 1..65535, got {p}")
+        if not host:
+            raise self.error(key, "host is empty")
+        return host, p
+
     def section(self, key: str, default_empty: bool = True) -> "Section":
         v = self._get(key, {} if default_empty else _REQUIRED)
         if not isinstance(v, dict):
