@@ -11,7 +11,7 @@ import random
 import numpy as np
 import pytest
 
-from common.experiments.trace import COL, OPERATOR_COLUMNS, TRACE_COLUMNS
+from common.experiments.trace import OPERATOR_COLUMNS, TRACE_COLUMNS
 from common.hal.sim.environment import HAND_MASS_KG, HandImpedance, Operator
 from common.hal.sim.motion import ReferenceMotion
 from common.model.dynamics import OmniParameters, PhantomOmni, gravity3, tip_jacobian

@@ -174,12 +174,12 @@ def verdicts(rs: list[dict]) -> list[str]:
                    f"torque jumps by more than 0.1 N·m on at most {jumps} ticks of a run.")
     for d in delays:
         row = {sch: by[(sch, d)] for sch in ("paper", "tdpa", "wave") if (sch, d) in by}
-        gaps = {k: _gap(v) for k, v in row.items() if _gap(v) is not None}
+        gaps: dict[str, float] = {name: g for name, v in row.items() if (g := _gap(v)) is not None}
         if len(gaps) > 1:
-            best = min(gaps, key=gaps.get)
-            worst = max(gaps, key=gaps.get)
-            out.append(f"- {d:g} ms: smallest gap after contact `{best}` ({gaps[best]:.2f} deg), largest `{worst}` "
-                       f"({gaps[worst]:.2f} deg).")
+            low = min(gaps, key=lambda name: gaps[name])
+            high = max(gaps, key=lambda name: gaps[name])
+            out.append(f"- {d:g} ms: smallest gap after contact `{low}` ({gaps[low]:.2f} deg), largest `{high}` "
+                       f"({gaps[high]:.2f} deg).")
         tr = {k: _m(v)["transparency"]["misfit"] for k, v in row.items() if _m(v)["transparency"]["misfit"] is not None}
         if len(tr) > 1:
             best = min(tr, key=tr.get)

@@ -13,6 +13,7 @@ daemons' own ``--foxglove-port`` would need two.  Rows are read in the runner's 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import BinaryIO
 
 
 class CsvFollower:
@@ -20,7 +21,7 @@ class CsvFollower:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.f = None
+        self.f: BinaryIO | None = None
         self.columns: tuple[str, ...] | None = None
         self._tail = b""
 

@@ -147,7 +147,7 @@ def obstacle_joints(tr: dict[str, np.ndarray], share: float = 0.5) -> dict[int, 
     for bit in range(int(mask.max()).bit_length() if n else 0):
         on = (mask >> bit) & 1
         added = np.zeros(3)
-        for k in np.flatnonzero(np.diff(on) == 1) + 1:
+        for k in (np.flatnonzero(np.diff(on) == 1) + 1).tolist():
             stop, start = min(n, k + w), max(0, k - 1 - w)
             others = mask[start:stop] & ~(1 << bit)
             if (others != others[-1]).any():

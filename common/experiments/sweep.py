@@ -45,7 +45,7 @@ import yaml
 from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
 from ..runtime.interrupts import Interrupted, catch_signals, ignore_signals
 from .sweep_backends import GridError, run_dask, run_local
-from .sweep_report import METRICS, ResultsLog, heatmaps, read_done, write_report, write_results
+from .sweep_report import ResultsLog, heatmaps, read_done, write_report, write_results
 
 RUN_KEYS = ("jitter_ms", "loss", "seed")          # arguments of run_virtual, not YAML
 SCENARIO_TOP = ("name", "duration_s", "delay_ms", "startup_s", "operator", "obstacles", "model_error",

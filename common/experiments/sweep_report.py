@@ -175,6 +175,7 @@ def heatmaps(out: Path, keys: list[str], pts: list[dict], rows: list[dict]) -> l
                     dark = 0.299 * r_ + 0.587 * g_ + 0.114 * b_ > 0.5
                     ax.text(ix, iy, f"{v:.3g}", ha="center", va="center", color="black" if dark else "white",
                             fontsize=7)
+        assert im is not None  # (a grid has at least one panel)
         fig.colorbar(im, ax=list(axes[0]), label=title.rsplit(" [", 1)[-1].rstrip("]"))
         fig.suptitle(title + ("" if finite.size else ": no point has a value (n/a)"))
         name = f"heatmap_{metric}.png"

@@ -10,6 +10,8 @@ and the gain, which the next tick reads), and the state goes out to the pages at
 
 from __future__ import annotations
 
+from typing import Any
+
 import asyncio
 import errno
 import hmac
@@ -67,7 +69,7 @@ class BrowserServer:
         self.rules = PageRules()
         self.pages: list[Page] = []
         self.driver: Page | None = None
-        self.server = None
+        self.server: Any = None  # the websockets server, once started
         self._push_task: asyncio.Task | None = None
         self.counters = {"pages": 0, "commands": 0, "refused": 0, "rate_limited": 0, "let_go": 0}
         self._next_log: dict[str, float] = {}

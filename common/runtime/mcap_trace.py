@@ -110,7 +110,7 @@ def _indices(role: str, columns: tuple) -> tuple:
     return groups, at("t"), at("mode"), at("link_ok"), at("faults"), mask
 
 
-def add_side_row(sink: McapSink, role: str, columns: tuple, row: tuple, thresholds) -> None:
+def add_side_row(sink: McapSink | FoxgloveSink, role: str, columns: tuple, row: tuple, thresholds) -> None:
     """One row of a daemon's trace (its ``COLUMNS`` between ``t`` and ``link_ok``) as messages."""
     (q, qd, eff, err), it, im, il, ifa, imask = _indices(role, columns)
     sink.add(role, row[it], (row[q[0]], row[q[1]], row[q[2]]), (row[qd[0]], row[qd[1]], row[qd[2]]),

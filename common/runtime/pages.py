@@ -24,6 +24,8 @@ the workspace) are the backend's (``common.hal.browser``).
 
 from __future__ import annotations
 
+from typing import Any
+
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -72,7 +74,7 @@ class Page:
         self._next_tell = now + self.rules.tell_every_s
         return True
 
-    def admit(self, raw, now: float) -> tuple[str, object]:
+    def admit(self, raw, now: float) -> tuple[str, Any]:
         """("ok", message) or (reason, text): rate_limited, malformed, non-finite."""
         r = self.rules
         self.tokens = min(r.burst, self.tokens + (now - self.t_tokens) * r.rate_hz)
