@@ -178,8 +178,11 @@ def verdicts(rs: list[dict]) -> list[str]:
         if len(gaps) > 1:
             low = min(gaps, key=lambda name: gaps[name])
             high = max(gaps, key=lambda name: gaps[name])
-            out.append(f"- {d:g} ms: smallest gap after contact `{low}` ({gaps[low]:.2f} deg), largest `{high}` "
-                       f"({gaps[high]:.2f} deg).")
+            if f"{gaps[low]:.2f}" == f"{gaps[high]:.2f}":  # a tie at the shown precision: no smallest, no largest
+                out.append(f"- {d:g} ms: the same gap after contact under {', '.join(gaps)} ({gaps[low]:.2f} deg).")
+            else:
+                out.append(f"- {d:g} ms: smallest gap after contact `{low}` ({gaps[low]:.2f} deg), largest `{high}` "
+                           f"({gaps[high]:.2f} deg).")
         tr = {k: _m(v)["transparency"]["misfit"] for k, v in row.items() if _m(v)["transparency"]["misfit"] is not None}
         if len(tr) > 1:
             best = min(tr, key=tr.get)
