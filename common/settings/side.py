@@ -36,7 +36,6 @@ class ModelSettings:
 
 
 @dataclass(frozen=True)
-@dataclass(frozen=True)
 class ClutchSettings:
     """The master's clutch and feedback gain (``common.hal.clutch``)."""
     feedback_gain: float = 1.0
