@@ -80,7 +80,10 @@ _STATUS_OK: Final = Status.OK
 _STATUS_SATURATED: Final = Status.SATURATED
 _STATUS_REJECTED: Final = Status.REJECTED
 _NAN: Final = float("nan")
-_NO_OPERATOR: Final = (_NAN, _NAN, _NAN, _NAN, _NAN)
+# not Final: built from another Final, mypyc (one extension per module) left it unset when a
+# subclass compiled into another module called the method that reads it ("value for final
+# name was not set"); a plain global is one lookup, and only a recorded row asks for it
+_NO_OPERATOR: tuple[float, float, float, float, float] = (_NAN, _NAN, _NAN, _NAN, _NAN)
 
 
 class JointReading:
