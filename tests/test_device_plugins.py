@@ -80,7 +80,7 @@ print(json.dumps(out))
 
 
 def test_this_package_registers_its_backends_as_entry_points():
-    assert set(backends.BUILTIN) == {"simulated", "openhaptics"}
+    assert set(backends.BUILTIN) == {"simulated", "openhaptics", "browser"}
     assert set(backends.names()) >= {"simulated", "openhaptics"}
     text = (ROOT / "pyproject.toml").read_text()
     for name, target in backends.BUILTIN.items():

@@ -156,11 +156,16 @@ for i in range(n):
 
 def test_a_flood_of_junk_is_counted_while_the_loop_keeps_its_rate(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "9")
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "9")
+    # no --duration: the daemons run until the flood is over and its queue read, whatever the
+    # machine's speed (a fixed duration could end the slave with the flood still queued)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE)
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE)
     wait_until_tracking(tmp_path)  # (the slave's socket is open: nothing of the flood is sent into the void)
     flood = subprocess.run([sys.executable, "-c", FLOOD, str(sport), "100000"], timeout=60)
     assert flood.returncode == 0
+    time.sleep(1.0)  # the slave reads at least 64 datagrams a tick: a full queue is read within ~0.1 s
+    for p in (s, m):
+        p.send_signal(signal.SIGTERM)
     assert wait(m, 40) == 0 and wait(s, 40) == 0
     ss = summary(tmp_path, "slave")
     assert ss["exception"] is None and accounted(ss)

@@ -128,7 +128,11 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         bar = terminal_bar(round(n * dt, 3), unit="s", unit_scale=False, desc=f"virtual {scenario.name}", leave=True,
                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated "
                                       "[{elapsed}<{remaining}]")
-    lock = Lockstep(master, slave, mdev, sdev, m2s, s2m, dt, tamper)
+    # the trace's ground truth is the simulated device's: behind a clutch layer (a feedback gain
+    # or a clutch schedule), the device the layer drives
+    from ..hal.clutch import ClutchLayer
+    mtruth = mdev.inner if isinstance(mdev, ClutchLayer) else mdev
+    lock = Lockstep(master, slave, mtruth, sdev, m2s, s2m, dt, tamper)
     mcore, score = master.core, slave.core
     # the loop makes no reference cycles: its garbage goes by reference counting, and the
     # cyclic collector, run every 2000 allocations or so, would only walk the live objects.
