@@ -126,9 +126,14 @@ def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
     # the run while the master runs: up to its BYE (the slave, started first, holds after it)
     end = max(i for i, k in enumerate(link) if k == 1.0) + 1
     modes, link = modes[:end], link[:end]
-    not_tracking = sum(1 for m in modes if m in (1.0, 2.0)) / len(modes)  # the start-up rendezvous included
-    assert not_tracking < 0.10 and sum(link) > 0.8 * len(modes)
     assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
+    # every link down is a stall of this machine (above): the half second of hold and resume
+    # after each is the stall's, not the seq jump's, and is left out of the tracking count
+    t = column(tmp_path / "slave.csv", "t")[:end]
+    downs = [t[i] for i in range(1, end) if link[i - 1] == 1.0 and link[i] == 0.0]
+    kept = [i for i in range(end) if not any(d <= t[i] < d + 0.5 for d in downs)]
+    not_tracking = sum(1 for i in kept if modes[i] in (1.0, 2.0)) / len(kept)  # the start-up rendezvous included
+    assert not_tracking < 0.10 and sum(link[i] for i in kept) > 0.8 * len(kept)
 
 
 def test_one_percent_corruption_both_ways_never_reaches_a_device(tmp_path):
