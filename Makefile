@@ -46,6 +46,9 @@ $(ENV): pyproject.toml
 	@echo "make: creating the environment in $(VENV): pip, the build requirements, the project's dependencies"
 	@echo "      with its test and sweep extras (about 2 minutes the first time; again only when pyproject.toml changes)"
 	$(PYTHON) -m venv $(VENV)
+	@# the metadata an older install wrote into the tree (pip install -e with build isolation):
+	@# from the repository's root it would shadow the venv's, entry points and all
+	rm -rf omni_teleop.egg-info
 	@echo "make: [1/4] upgrading pip (some 10 s)"
 	$(PY) -m pip install --quiet --upgrade pip
 	@echo "make: [2/4] the build requirements and the dependencies (pip, quietly)"
@@ -149,5 +152,5 @@ bench: $(STAMP)
 	$(PY) bench/interruptions.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json web/node_modules $(WEB_VENDOR)
+	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json web/node_modules $(WEB_VENDOR) omni_teleop.egg-info
 	find common -name '*.so' -delete
