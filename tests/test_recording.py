@@ -96,13 +96,25 @@ def test_the_experiment_records_the_merged_run_as_ros2_messages(tmp_path):
 
 def test_a_daemons_recording_decodes_and_survives_sigkill(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml", "--duration", "3")
+    s = start("slave", tmp_path, mport, sport, "--scenario", "config/scenarios/free.yaml")
+    status = tmp_path / "master.status"
+    # no --duration: the master is killed once it has demonstrably recorded 2 s, whatever the
+    # machine's speed (a fixed sleep raced its start-up on a loaded machine)
     m = subprocess.Popen([sys.executable, "-m", "master", "--listen", f"127.0.0.1:{mport}", "--peer",
-                          f"127.0.0.1:{sport}", "--scenario", "config/scenarios/free.yaml", "--duration", "10",
-                          "--record", str(tmp_path / "master.mcap")], cwd=ROOT, stderr=subprocess.DEVNULL)
-    time.sleep(2.5)
+                          f"127.0.0.1:{sport}", "--scenario", "config/scenarios/free.yaml",
+                          "--record", str(tmp_path / "master.mcap"), "--status-file", str(status)],
+                         cwd=ROOT, stderr=subprocess.DEVNULL)
+    deadline, ticks = time.monotonic() + 60, 0
+    while ticks < 3200 and time.monotonic() < deadline:
+        time.sleep(0.05)
+        try:
+            ticks = json.loads(status.read_text())["ticks"]
+        except (OSError, ValueError, KeyError):
+            pass
+    assert ticks >= 3200, "the master never ran 2 s"
     m.send_signal(signal.SIGKILL)
     m.wait(timeout=10)
+    s.send_signal(signal.SIGTERM)
     assert wait(s, 30) == 0
     deadline = time.monotonic() + 10
     counts = None
@@ -114,7 +126,9 @@ def test_a_daemons_recording_decodes_and_survives_sigkill(tmp_path):
             time.sleep(0.2)
     assert counts is not None, "the killed daemon's MCAP cannot be read"
     n = counts["/master/joint_states"]
-    assert 1600 * 1.8 < n < 1600 * 2.7 and counts["/master/status"] == n  # at most a batch (0.2 s) lost
+    # ``ticks`` (the status file, at most a second old) is a lower bound of the ticks made before
+    # the kill: the file holds them all but at most a batch (0.2 s), and no more than were made
+    assert ticks - 1600 * 0.25 <= n <= ticks + 1600 * 3 and counts["/master/status"] == n
     assert json.loads(meta["run"]["rate_hz"]) == 1600.0
 
 
