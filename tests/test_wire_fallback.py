@@ -12,6 +12,7 @@ from common.core.messages import MasterState, SlaveErrors
 from common.core.plausibility import Bounds
 from common.core.protocol import Endpoint
 from common.model import kernels
+from test_wire import mutate, ops  # the same mutations as the C decoder's other fuzz tests
 
 pytestmark = pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here (no C "
                                                                 "compiler at install) or TELEOP_PURE_PYTHON is set")
@@ -30,27 +31,6 @@ def _datagrams():
 
 DATAGRAMS = _datagrams()
 BOUNDS = Bounds()
-ops = st.lists(st.tuples(st.sampled_from(["flip", "byte", "drop", "insert"]), st.integers(0, 200),
-                         st.integers(0, 255)), max_size=3)
-
-
-def _mutate(data: bytes, draw_ops) -> bytes:
-    b = bytearray(data)
-    for kind, pos, val in draw_ops:
-        if not b:
-            break
-        i = pos % len(b)
-        if kind == "flip":
-            b[i] ^= 1 << (val % 8)
-        elif kind == "byte":
-            b[i] = val
-        elif kind == "drop":
-            del b[i]
-        else:
-            b.insert(i, val)
-    return bytes(b)
-
-
 def _plain(fields: tuple) -> bytes:
     """The body an encoder of this package writes for these fields (floats as float64, ints
     in their shortest form): the grammar the C decoder reads."""
@@ -69,7 +49,7 @@ def test_the_c_decoder_reads_every_datagram_the_encoders_write():
 @settings(max_examples=3000, deadline=None)
 @given(st.sampled_from(DATAGRAMS), ops)
 def test_where_the_c_decoder_gives_up_the_body_is_outside_its_plain_grammar(datagram, mutation):
-    body = _mutate(datagram[:-wire.CRC_LEN], mutation)
+    body = mutate(datagram[:-wire.CRC_LEN], mutation)
     for bounds in (None, BOUNDS):
         fast = kernels.wire.decode(body, bounds.packed if bounds else None)
         ref = wire.decode_reference(body, bounds)
