@@ -44,14 +44,14 @@ def test_the_passivity_controller_keeps_the_observer_non_negative_whatever_the_m
 
 
 def _one_port(steps, step):
-    obs, peer = PortObserver(), PortObserver()
+    obs = PortObserver()
     in_flight = []  # (arrival step, value)
-    q, beta, reserve = 0.0, 1.0, 1e-3
+    q, beta, reserve, sent = 0.0, 1.0, 1e-3, 0.0
     obs.observe((q, 0.0, 0.0))
     for k, (force, dq, lag, lost) in enumerate(steps):
-        peer.e_in[0] += abs(force * dq) * 0.5  # what the peer has put in so far
+        sent += abs(force * dq) * 0.5  # what the peer has put in so far
         if not lost:
-            in_flight.append((k + lag, peer.e_in[0]))
+            in_flight.append((k + lag, sent))
         for item in [x for x in in_flight if x[0] <= k]:
             obs.take_peer((item[1],) * 3)
             in_flight.remove(item)
@@ -62,7 +62,7 @@ def _one_port(steps, step):
         q += dq
         obs.observe((q, 0.0, 0.0))
         assert obs.w(0) >= -1e-18 or step < 1.0
-        assert obs.peer_in[0] <= peer.e_in[0]  # never more than was really sent
+        assert obs.peer_in[0] <= sent  # never more than was really sent
 
 
 def test_the_observer_books_the_held_force_times_the_displacement():
@@ -70,7 +70,7 @@ def test_the_observer_books_the_held_force_times_the_displacement():
     obs.observe((0.0, 0.0, 0.0))
     obs.hold(0.2, -0.1, 0.0)
     obs.observe((0.01, 0.02, 0.5))
-    assert obs.e_out[0] == pytest.approx(0.002) and obs.e_in[1] == pytest.approx(0.002)
+    assert obs.e_out[0] == pytest.approx(0.002) and obs.energy()[1] == pytest.approx(0.002)
     assert obs.energy() == (0.0, pytest.approx(0.002), 0.0)
 
 
@@ -151,8 +151,8 @@ def one_dof(delay_s, loss, force, pc=True, dc=True, wall=0.05, k_wall=1000.0, se
         xm += vm * dt
         vs += (fs + env) / j * dt
         xs += vs * dt
-        m2s[k % (lag + 1)] = None if rng.random() < loss else (xm, vm, om.e_in[0])
-        s2m[k % (lag + 1)] = None if rng.random() < loss else (xs, os_.e_in[0])
+        m2s[k % (lag + 1)] = None if rng.random() < loss else (xm, vm, om.energy()[0])
+        s2m[k % (lag + 1)] = None if rng.random() < loss else (xs, os_.energy()[0])
         wm.append(om.w(0))
         ws.append(os_.w(0))
         betas += [bm, bs]

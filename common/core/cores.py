@@ -17,7 +17,8 @@ from ..model.dynamics import PhantomOmni, gravity3
 from .estimation import JointStateEstimator
 from .messages import MasterState, SlaveErrors
 from .safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
-from .schemes import Scheme, SchemeSettings, clip3, scheme_class
+from .native_scheme import CompiledScheme, make_scheme
+from .schemes import PortObserver, SchemeSettings, clip3
 
 Vec3 = tuple[float, float, float]
 HISTORY: Final = 1 << 14  # master states remembered for matching answers: > 10 s at 1600 Hz
@@ -61,8 +62,8 @@ class SlaveCore:
         settings = scheme or SchemeSettings()
         self.torque_limit = torque_limit
         # the scheme (a plug-in, common.core.schemes): its hooks, its state, its port's observer
-        self.scheme: Scheme = scheme_class(settings.name)(settings, model, torque_limit)
-        self.observer = self.scheme.observer
+        self.scheme: CompiledScheme = make_scheme(settings, model, torque_limit)
+        self.observer: PortObserver = self.scheme.observer
         self.law = SlaveLaw(model, gains)
         self.estimator = JointStateEstimator(bandwidth_hz)
         self.hold_damping = hold_damping
@@ -255,8 +256,8 @@ class MasterCore:
         settings = scheme or SchemeSettings()
         self.torque_limit = torque_limit
         # the scheme (a plug-in, common.core.schemes): its hooks, its state, its port's observer
-        self.scheme: Scheme = scheme_class(settings.name)(settings, model, torque_limit)
-        self.observer = self.scheme.observer
+        self.scheme: CompiledScheme = make_scheme(settings, model, torque_limit)
+        self.observer: PortObserver = self.scheme.observer
         # N̂(θm) at every tick, or (paper, thresholded) only on the joints that feed back
         self._gravity_always = self.scheme.master_gravity_always(gravity_compensation)
         # the master's own (q, qd, qdd) by seq: what the slave's answers are matched against

@@ -20,7 +20,8 @@ from typing import ClassVar
 from ..model.dynamics import PhantomOmni, gravity3, mass_and_bias
 from .control import MasterLaw, SlaveLaw, SlaveOutput
 from .messages import MasterState, SlaveErrors
-from .schemes import (MasterCommand, Scheme, SchemeSettings, clip3, limit_wave, passivity_factor,
+from .native_scheme import CompiledScheme
+from .schemes import (MasterCommand, SchemeSettings, clip3, limit_wave, passivity_factor,
                       wave_alpha)
 
 Vec3 = tuple[float, float, float]
@@ -42,7 +43,7 @@ def slave_position(then: tuple[Vec3, Vec3, Vec3], err: SlaveErrors, qm: Vec3) ->
     return (qa[0] - err.e[0] - qm[0], qa[1] - err.e[1] - qm[1], qa[2] - err.e[2] - qm[2])
 
 
-class PaperScheme(Scheme):
+class PaperScheme(CompiledScheme):
     """Eqs 24 and 25 as printed (docs/control.md)."""
 
     name: ClassVar[str] = "paper"
@@ -67,7 +68,7 @@ class PaperScheme(Scheme):
         return out.tau, out
 
 
-class TdpaScheme(Scheme):
+class TdpaScheme(CompiledScheme):
     """Position-position with a passivity controller at each port (the module's docstring)."""
 
     name: ClassVar[str] = "tdpa"
@@ -136,7 +137,7 @@ class TdpaScheme(Scheme):
         return tau, slave_errors_against(m, qs, qsd, qsdd, tau)
 
 
-class WaveScheme(Scheme):
+class WaveScheme(CompiledScheme):
     """Wave variables: u = (F + b v)/sqrt(2b) forward, v = (F - b v)/sqrt(2b) back."""
 
     name: ClassVar[str] = "wave"

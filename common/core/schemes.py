@@ -90,55 +90,86 @@ class SchemeSettings:
 
 
 class PortObserver:
-    """The passivity observer of one port, per joint, on the energy the device receives."""
+    """The passivity observer of one port, per joint, on the energy the device receives.
+
+    Each joint's sums are attributes of their own (``in1``.. ``in3``, ``out1``.., ``peer1``..):
+    compiled, floats held as attributes stay unboxed, where a list's items are Python
+    objects made and freed at each update (twice a tick on each side)."""
 
     def __init__(self) -> None:
-        self.e_in = [0.0, 0.0, 0.0]
-        self.e_out = [0.0, 0.0, 0.0]
-        self.peer_in = [0.0, 0.0, 0.0]
+        # E_in, E_out (what the port received / gave back), the peer's E_in as last heard
+        self.in1, self.in2, self.in3 = 0.0, 0.0, 0.0
+        self.out1, self.out2, self.out3 = 0.0, 0.0, 0.0
+        self.peer1, self.peer2, self.peer3 = 0.0, 0.0, 0.0
         self.ignored = 0  # peer values lower than one already taken (reordered or stale): ignored
-        self.force = [0.0, 0.0, 0.0]  # the port's force held since the last reading
-        self.q = [0.0, 0.0, 0.0]      # the last reading
+        self.f1, self.f2, self.f3 = 0.0, 0.0, 0.0  # the port's force held since the last reading
+        self.q1, self.q2, self.q3 = 0.0, 0.0, 0.0  # the last reading
         self.started = False
 
     def observe(self, q: Vec3) -> None:
         """A new reading: book the energy of the tick that ended, F . (q - q_prev)."""
+        q1, q2, q3 = q
         if self.started:
-            f, p, o, n = self.force, self.q, self.e_out, self.e_in
-            for i in range(3):
-                e = f[i] * (q[i] - p[i])
-                if e > 0.0:
-                    o[i] += e
-                else:
-                    n[i] -= e
-        self.q[0], self.q[1], self.q[2] = q
+            e = self.f1 * (q1 - self.q1)
+            if e > 0.0:
+                self.out1 += e
+            else:
+                self.in1 -= e
+            e = self.f2 * (q2 - self.q2)
+            if e > 0.0:
+                self.out2 += e
+            else:
+                self.in2 -= e
+            e = self.f3 * (q3 - self.q3)
+            if e > 0.0:
+                self.out3 += e
+            else:
+                self.in3 -= e
+        self.q1, self.q2, self.q3 = q1, q2, q3
         self.started = True
 
     def hold(self, f0: float, f1: float, f2: float) -> None:
         """The force the device applies from now until the next reading."""
-        f = self.force
-        f[0], f[1], f[2] = f0, f1, f2
+        self.f1, self.f2, self.f3 = f0, f1, f2
 
     def take_peer(self, energy: Vec3) -> None:
         """The peer's E_in only ever grows; an older (smaller) value never lowers what we know."""
-        p = self.peer_in
-        for i in range(3):
-            e = energy[i]
-            if e > p[i]:
-                p[i] = e
-            elif e < p[i]:
-                self.ignored += 1
+        e1, e2, e3 = energy
+        if e1 > self.peer1:
+            self.peer1 = e1
+        elif e1 < self.peer1:
+            self.ignored += 1
+        if e2 > self.peer2:
+            self.peer2 = e2
+        elif e2 < self.peer2:
+            self.ignored += 1
+        if e3 > self.peer3:
+            self.peer3 = e3
+        elif e3 < self.peer3:
+            self.ignored += 1
 
     def w(self, i: int) -> float:
-        return self.peer_in[i] - self.e_out[i]
+        """W of joint i (0-2): the peer's E_in less what this port gave out."""
+        if i == 0:
+            return self.peer1 - self.out1
+        if i == 1:
+            return self.peer2 - self.out2
+        return self.peer3 - self.out3
 
     def total(self) -> float:
-        p, o = self.peer_in, self.e_out
-        return (p[0] - o[0]) + (p[1] - o[1]) + (p[2] - o[2])
+        return (self.peer1 - self.out1) + (self.peer2 - self.out2) + (self.peer3 - self.out3)
 
     def energy(self) -> Vec3:
-        e = self.e_in
-        return (e[0], e[1], e[2])
+        """E_in per joint (what the port received)."""
+        return (self.in1, self.in2, self.in3)
+
+    @property
+    def e_out(self) -> Vec3:
+        return (self.out1, self.out2, self.out3)
+
+    @property
+    def peer_in(self) -> Vec3:
+        return (self.peer1, self.peer2, self.peer3)
 
 
 def passivity_factor(w: float, reserve: float, force: float, velocity: float, margin: float, previous: float,

@@ -33,7 +33,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent  # where the package ``common`` is
 MANIFEST = HERE / "_compiled.json"
 MODULES = ("common.model.dynamics", "common.model.rows", "common.hal.device", "common.core.control", "common.core.cores", "common.core.coupling", "common.core.delay",
-           "common.core.estimation", "common.core.events", "common.core.lockstep", "common.core.messages", "common.core.protocol", "common.core.safety",
+           "common.core.estimation", "common.core.events", "common.core.lockstep", "common.core.messages", "common.core.native_scheme", "common.core.protocol", "common.core.ratelog", "common.core.safety",
            "common.core.schemes", "common.core.side", "common.core.wire", "common.hal.sim.environment",
            "common.hal.sim.motion", "common.hal.sim.operator", "common.hal.sim.plant")
 """The group mypyc compiles (setup.py reads it from here)."""
