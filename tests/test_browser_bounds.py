@@ -174,13 +174,13 @@ def test_the_clutch_layer_holds_the_core_keeps_the_offset_and_ramps_the_gain():
         assert q == held
         dev.write((0.1, 0.0, 0.0), t)
         assert dev.applied == (0.0, 0.0, 0.0)
-    moved = dev.inner.true_position()[0] - held[0]
+    moved = dev.inner.truth.true_position()[0] - held[0]
     assert moved > 0.05 and dev.clutch_offset[0] == pytest.approx(moved, abs=1e-3)
     dev.set_clutch(False)
-    before = dev.inner.true_position()
+    before = dev.inner.truth.true_position()
     t += dt
     q = dev.read(t).q
-    step = [a - b for a, b in zip(dev.inner.true_position(), before)]  # the device's own motion in that tick
+    step = [a - b for a, b in zip(dev.inner.truth.true_position(), before)]  # the device's own motion in that tick
     # released: what the core sees goes on from where it was held, by that tick's motion only (no jump)
     assert max(abs(a - b - d) for a, b, d in zip(q, held, step)) < 1e-9
     gains = []

@@ -129,7 +129,7 @@ def test_slave_is_stopped_by_an_obstacle_fixed_in_space():
     for i in range(1, 3200):
         d.write((0.1, 0.0, 0.0), i * DT)
         d.read(i * DT)
-    assert d.in_contact and d.contact_mask == 1
+    assert d.truth is not None and d.truth.contact_mask() == d.contact_mask == 1
     assert 0.1 < d.q[0] < 0.1 + 0.1 / 5.0 + 0.01  # equilibrium penetration tau/k
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 from typing import Any, Callable, ClassVar, Final
 
-from ..hal.device import Device
+from ..hal.device import NO_OPERATOR, Device
 from ..model import compiled
 from .cores import MasterCore, SlaveCore, command, finite3
 from .events import DataReceived, LinkDown, PeerBye, PeerHello, PeerSession, Rejected
@@ -301,8 +301,9 @@ class MasterSide(Side):
         script_t = now - self.script_started if self.script_started is not None else -1.0
         qd = core.last[1]
         dev = self.device
-        hand = dev.env_torque  # (the simulated operator's hand, on the master)
-        op = dev.operator_audit()
+        truth = dev.truth  # (a simulator's: the simulated operator's hand, on the master)
+        hand = truth.env_torque() if truth is not None else ZERO
+        op = truth.operator_audit() if truth is not None else NO_OPERATOR
         off = dev.clutch_offset
         return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
                 state.seq, latest.answers if latest is not None else 0, int(core.mode), self.faults,
@@ -311,8 +312,9 @@ class MasterSide(Side):
 
     def _row_unreadable(self, q) -> tuple:
         dev = self.device
-        hand = dev.env_torque
-        op = dev.operator_audit()
+        truth = dev.truth
+        hand = truth.env_torque() if truth is not None else ZERO
+        op = truth.operator_audit() if truth is not None else NO_OPERATOR
         off = dev.clutch_offset
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode),
                 self.faults, NAN, NAN, NAN, self.core.observer.total(), hand[0], hand[1], hand[2],
@@ -376,12 +378,16 @@ class SlaveSide(Side):
             age = (now - ref.t_send) * 1000.0
         else:
             r1 = r2 = r3 = age = NAN
-        mask = dev.contact_mask
+        truth = dev.truth
+        mask = truth.contact_mask() if truth is not None else 0
+        env = truth.env_torque() if truth is not None else ZERO
         return (q[0], q[1], q[2], applied[0], applied[1], applied[2], int(mask != 0),
                 e[0], e[1], e[2], mask, int(core.mode),
                 errors.answers if errors is not None else 0, r1, r2, r3, age, self.faults,
-                core.last[1][0], core.last[1][1], core.last[1][2], core.observer.total(), *dev.env_torque)
+                core.last[1][0], core.last[1][1], core.last[1][2], core.observer.total(), env[0], env[1], env[2])
 
     def _row_unreadable(self, q) -> tuple:
+        truth = self.device.truth
+        env = truth.env_torque() if truth is not None else ZERO
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0, int(self.core.mode), 0, NAN, NAN, NAN, NAN,
-                self.faults, NAN, NAN, NAN, self.core.observer.total(), *self.device.env_torque)
+                self.faults, NAN, NAN, NAN, self.core.observer.total(), env[0], env[1], env[2])

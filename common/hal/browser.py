@@ -114,6 +114,7 @@ class BrowserOmni(Device):
                                  torque_limit=torque_limit, restitution=restitution,
                                  environment=self.hand, t0=t0)
         self.kernel = self.sim.kernel
+        self.truth = self.sim.truth  # the simulated arm's (the page draws and tests read it)
         self.hand.tip = tip_position(*self.sim.q)
         self.let_go_reasons: dict[str, int] = {}
         self.last_let_go: str | None = None
@@ -173,9 +174,6 @@ class BrowserOmni(Device):
 
     def start_scenario(self, now: float) -> None:
         pass  # the hand acts from the start; nothing is scripted
-
-    def true_position(self) -> Vec3:
-        return self.sim.true_position()
 
     def diagnostics(self) -> dict:
         return {"let_go": dict(self.let_go_reasons)}

@@ -40,6 +40,7 @@ class ClutchLayer(Device):
             raise ValueError(f"reengage_s must be in (0, 10], got {reengage_s}")
         self.inner = inner
         self.kernel = inner.kernel
+        self.truth = inner.truth  # the inner device's, where it has one (device coordinates)
         self.reengage_s = float(reengage_s)
         self.gain_set = 1.0
         self.set_feedback_gain(feedback_gain)
@@ -157,15 +158,9 @@ class ClutchLayer(Device):
         self._t_origin = now
         self.inner.start_scenario(now)
 
-    def scene(self) -> list[dict]:
-        return self.inner.scene()
-
     def diagnostics(self) -> dict:
         return {**self.inner.diagnostics(), "clutch_presses": self.clutch_presses,
                 "feedback_gain_set": self.gain_set}
-
-    def true_position(self) -> Vec3 | None:
-        return self.inner.true_position()
 
 
 _LAYERS: dict[str, type] = {}

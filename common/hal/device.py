@@ -83,7 +83,8 @@ _NAN: Final = float("nan")
 # not Final: built from another Final, mypyc (one extension per module) left it unset when a
 # subclass compiled into another module called the method that reads it ("value for final
 # name was not set"); a plain global is one lookup, and only a recorded row asks for it
-_NO_OPERATOR: tuple[float, float, float, float, float] = (_NAN, _NAN, _NAN, _NAN, _NAN)
+NO_OPERATOR: tuple[float, float, float, float, float] = (_NAN, _NAN, _NAN, _NAN, _NAN)
+"""A trace's operator columns where no simulated person holds the device."""
 
 
 class JointReading:
@@ -101,6 +102,39 @@ class JointReading:
         return f"JointReading(t={self.t}, q={self.q}, status={self.status!r})"
 
 
+@mypyc_attr(allow_interpreted_subclasses=True)  # a backend outside the compiled group may know the truth too
+class GroundTruth:
+    """What a backend knows of the world that no device reports: the simulator's true angles,
+    the obstacles touched, the environment's torque, what its simulated operator felt.  An
+    optional capability (``Device.truth``, as ros2_control's optional state interfaces):
+    hardware has none, and nothing that runs on hardware needs it.  Virtual runs and the
+    recorder's rows read it where it exists."""
+
+    def true_position(self) -> Vec3:
+        """The joint angles without measurement error, rad."""
+        raise NotImplementedError
+
+    def contact_mask(self) -> int:
+        """Bit i set while obstacle i is touched."""
+        return 0
+
+    def env_torque(self) -> Vec3:
+        """The environment's torque on the joints (obstacles, or the operator's hand), N*m."""
+        return (0.0, 0.0, 0.0)
+
+    def operator_audit(self) -> tuple[float, float, float, float, float]:
+        """What a simulated operator holding the device felt and did, for a trace: (felt1,
+        felt2, felt3 in N*m, state code, script clock in s; common/hal/sim/environment.py);
+        NaN where no simulated person holds it (the slave)."""
+        return NO_OPERATOR
+
+    def scene(self) -> list[dict]:
+        """The obstacles around the device as plain dicts for a 3D view: {"type": "sponge",
+        "point", "normal", "stiffness"} or {"type": "joint_wall", "joint" (1-3), "position"
+        (rad), "side"}."""
+        return []
+
+
 @mypyc_attr(allow_interpreted_subclasses=True)  # the backends outside the compiled group subclass it
 class Device:
     """Base class of HAL backends.  Subclasses implement ``read``, ``write`` and the ``_on_*``
@@ -112,11 +146,6 @@ class Device:
     name: ClassVar[str] = "device"
     kernel: str | None = None
     """Which physics step runs (simulated backends: "compiled" or "python"); None on hardware."""
-    contact_mask = 0
-    """Ground truth of the environment where the backend knows it (the simulator): bit i set
-    while obstacle i is touched.  0 on hardware, which cannot know."""
-    env_torque: Vec3 = (0.0, 0.0, 0.0)
-    """The environment's torque on the joints where known (simulator), N*m; zero on hardware."""
     clutched = 0
     """1 while a master's clutch is pressed (``common.hal.clutch``); 0 on a device without one."""
     feedback_gain = 1.0
@@ -133,6 +162,9 @@ class Device:
         self.last_fault: str | None = None
         self.applied: Vec3 = (0.0, 0.0, 0.0)
         """The torque the device was last commanded after clipping to its limits, N*m."""
+        self.truth: GroundTruth | None = None
+        """What the backend knows that no encoder reports (a simulator: ``GroundTruth``), an
+        optional capability: None on hardware, which cannot know."""
 
     # -- lifecycle -----------------------------------------------------------------
     def _transition(self, event: str) -> None:
@@ -166,10 +198,6 @@ class Device:
     def enabled(self) -> bool:
         return self.state is Lifecycle.ACTIVE
 
-    @property
-    def in_contact(self) -> bool:
-        return self.contact_mask != 0
-
     def sync_clock(self, now: float) -> None:
         """Join the caller's clock at its first tick (a simulator starts integrating from
         here); hardware keeps its own time: nothing to do."""
@@ -178,12 +206,6 @@ class Device:
         """The scenario's time zero (a simulated operator starts its script, obstacles
         their clock); nothing to do on hardware."""
 
-    def scene(self) -> list[dict]:
-        """The obstacles around the device where the backend knows them (the simulator), as
-        plain dicts for a 3D view: {"type": "sponge", "point", "normal", "stiffness"} or
-        {"type": "joint_wall", "joint" (1-3), "position" (rad), "side"}; [] on hardware."""
-        return []
-
     def button_pressed(self) -> bool:
         """The device's clutch button (a stylus button on OpenHaptics); False where none."""
         return False
@@ -191,17 +213,6 @@ class Device:
     def diagnostics(self) -> dict:
         """Counters of the backend for the summary (the OpenHaptics servo's); {} when none."""
         return {}
-
-    def operator_audit(self) -> tuple[float, float, float, float, float]:
-        """What a simulated operator holding the device felt and did, for a trace: (felt1,
-        felt2, felt3 in N*m, state code, script clock in s; common/hal/sim/environment.py).
-        NaN where no simulated person holds it (hardware, the slave)."""
-        return _NO_OPERATOR
-
-    def true_position(self) -> Vec3 | None:
-        """The joint angles without measurement error where the backend knows them (the
-        simulator), else None."""
-        return None
 
     # -- hot path --------------------------------------------------------------
     def saturate(self, tau: Vec3) -> tuple[Vec3, Status]:

@@ -252,7 +252,8 @@ class BrowserServer:
         side, dev = self.side, self.device
         core = side.core
         inner = getattr(dev, "inner", dev)
-        qm = inner.true_position() or getattr(dev, "device_pose", None) or side._last_q
+        qm = (inner.truth.true_position() if inner.truth is not None else None) or getattr(dev, "device_pose", None) \
+            or side._last_q
         qs = None
         latest = core.latest
         if latest is not None and hasattr(dev, "core_pose_at"):

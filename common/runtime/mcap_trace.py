@@ -270,7 +270,7 @@ def _rotation_x_to(n) -> tuple[float, float, float, float]:
 
 
 def scene_entities(obstacles: list[dict], role: str = "slave") -> list[dict]:
-    """The scenario's obstacles (``Device.scene()``) as plain boxes and labels in the slave's
+    """The scenario's obstacles (``GroundTruth.scene()``, a simulator's ``Device.truth``) as plain boxes and labels in the slave's
     base frame, which is the model's (x right, y up, z towards the user; URDF base_link)."""
     import math
     frame = f"{role}/base_link"

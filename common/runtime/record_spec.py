@@ -16,7 +16,8 @@ def daemon_spec(side, cfg, net, run) -> dict:
             "metadata": {"run": {"role": role, "config": cfg.path, "rate_hz": cfg.rate_hz,
                                  "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
                                  "injected": net.faults.as_dict(), "clock": "CLOCK_MONOTONIC"}}}
-    scene = side.device.scene()
+    truth = side.device.truth
+    scene = truth.scene() if truth is not None else []
     if scene:
         from .mcap_trace import scene_entities
         spec["scene"] = scene_entities(scene, role)

@@ -135,7 +135,7 @@ class Obstacles:
 
 
 def describe(items) -> list[dict]:
-    """Obstacles as the plain dicts of ``Device.scene()`` (for a 3D view)."""
+    """Obstacles as the plain dicts of ``GroundTruth.scene()`` (for a 3D view)."""
     out = []
     for item in items:
         if isinstance(item, Sponge):

@@ -33,7 +33,8 @@ from typing import Any, ClassVar, Final, Sequence
 
 from ...model import kernels
 from ...model.dynamics import JointLimits, PhantomOmni, mass_and_bias
-from ..device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT, Device, DeviceError, JointReading, Lifecycle, Status
+from ..device import (DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT, NO_OPERATOR, Device, DeviceError, GroundTruth,
+                      JointReading, Lifecycle, Status)
 from .environment import Environment, JointWall, Obstacles, Operator
 
 Vec3 = tuple[float, float, float]
@@ -153,6 +154,7 @@ class SimulatedOmni(Device):
         self._compiled = _compiled_params(self)
         self.kernel = "compiled" if self._compiled is not None else "python"
         """Which physics step runs: the C one of common/_plant.c when it was built, else Python."""
+        self.truth = PlantTruth(self)  # what a simulator knows and hardware cannot (Device.truth)
 
     # -- lifecycle hooks ---------------------------------------------------------
     def _on_deactivate(self) -> None:
@@ -297,7 +299,7 @@ class SimulatedOmni(Device):
     def operator_audit(self) -> tuple[float, float, float, float, float]:
         hand = self._hand
         if hand is None:
-            return super().operator_audit()
+            return NO_OPERATOR
         return hand.audit(self.applied, self.q)
 
     def sync_clock(self, now: float) -> None:
@@ -305,3 +307,25 @@ class SimulatedOmni(Device):
 
     def start_scenario(self, now: float) -> None:
         self.t_origin = float(now)
+
+
+class PlantTruth(GroundTruth):
+    """A simulated device's ground truth (``Device.truth``), read off its plant."""
+
+    def __init__(self, plant: SimulatedOmni) -> None:
+        self.plant = plant
+
+    def true_position(self) -> Vec3:
+        return self.plant.true_position()
+
+    def contact_mask(self) -> int:
+        return self.plant.contact_mask
+
+    def env_torque(self) -> Vec3:
+        return self.plant.env_torque
+
+    def operator_audit(self) -> tuple[float, float, float, float, float]:
+        return self.plant.operator_audit()
+
+    def scene(self) -> list[dict]:
+        return self.plant.scene()
