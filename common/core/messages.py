@@ -4,12 +4,15 @@ Plain classes whose fields are set once, at construction, and never changed: com
 the loop's modules (mypyc), their vectors are stored as unboxed floats, so a core builds a
 message and reads one without a Python object per vector.  (Named tuples were the choice
 of the interpreted code: there, they cost least to build.)  Two messages are equal when
-every field is.
+every field is.  Their fields are those the datagram's declaration (``datagram``) names for
+the message (``FIELDS``; tests hold each constructor to them).
 """
 
 from __future__ import annotations
 
 from typing import ClassVar
+
+from . import datagram
 
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -32,7 +35,7 @@ class _Fields:
 class MasterState(_Fields):
     """Master -> slave: the operator-side robot's state (Section 4)."""
 
-    FIELDS: ClassVar[tuple[str, ...]] = ("seq", "t_send", "q", "qd", "qdd", "energy", "wave")
+    FIELDS: ClassVar[tuple[str, ...]] = datagram.STATE.message_fields
 
     def __init__(self, seq: int, t_send: float, q: Vec3, qd: Vec3, qdd: Vec3, energy: Vec3 = ZERO3,
                  wave: Vec3 = ZERO3) -> None:
@@ -56,7 +59,7 @@ class MasterState(_Fields):
 class SlaveErrors(_Fields):
     """Slave -> master: the slave's errors e_s = theta_m - theta_s and derivatives (eqs 21-23)."""
 
-    FIELDS: ClassVar[tuple[str, ...]] = ("seq", "t_send", "answers", "e", "ed", "edd", "status", "energy", "wave")
+    FIELDS: ClassVar[tuple[str, ...]] = datagram.ERRORS.message_fields
 
     def __init__(self, seq: int, t_send: float, answers: int, e: Vec3, ed: Vec3, edd: Vec3, status: int = 0,
                  energy: Vec3 = ZERO3, wave: Vec3 = ZERO3) -> None:

@@ -13,6 +13,7 @@ import struct
 from dataclasses import dataclass
 
 from ..model.dynamics import JointLimits
+from . import datagram
 from .schemes import max_extension, scheme_codes
 
 # the device's joint ranges plus a margin for encoders, offsets and a slave past its stop
@@ -28,6 +29,9 @@ MAX_ENERGY = 1.0e6          # J: an Omni's motors (< 1 W) would need some 12 day
 
 @dataclass(frozen=True)
 class Bounds:
+    """The values of each bound that ``datagram`` names (a field's ``check``), and the checks
+    of a decoded message's fields against them, derived from the declaration."""
+
     limits: JointLimits = JointLimits()
     margin: float = RANGE_MARGIN
     max_speed: float = MAX_SPEED
@@ -39,51 +43,54 @@ class Bounds:
         lim, m = self.limits, self.margin
         lo = tuple(a - m for a in lim.lower)
         hi = tuple(b + m for b in lim.upper)
-        object.__setattr__(self, "_q", lo + hi)
-        # an error e = q_m - q_s spans at most the widened range of its joint
-        object.__setattr__(self, "_e", tuple(h - lo_ for lo_, h in zip(lo, hi)))
-        # the same bounds for the compiled decoder (common/model/_wire.c): q lo[3], q hi[3],
-        # speed, acceleration, e span[3], error speed, error acceleration, energy, wave, the
-        # largest scheme code
-        object.__setattr__(self, "packed", struct.pack(
-            "16d", *lo, *hi, self.max_speed, self.max_accel, *self._e, 2.0 * self.max_speed, 2.0 * self.max_accel,
-            MAX_ENERGY, self.max_wave, float(max(self.codes))))
+        span = tuple(h - lo_ for lo_, h in zip(lo, hi))  # an error e = q_m - q_s spans the widened range
+        v, a = self.max_speed, self.max_accel
+        # per bound: a float's (lo, hi) per element, or an int's allowed values
+        values: dict[str, tuple] = {
+            "joint_range": tuple(zip(lo, hi)),
+            "speed": ((-v, v),) * 3, "accel": ((-a, a),) * 3,
+            "error_span": tuple((-s, s) for s in span),
+            # the errors' derivatives are differences of two believable values
+            "error_speed": ((-2.0 * v, 2.0 * v),) * 3, "error_accel": ((-2.0 * a, 2.0 * a),) * 3,
+            "energy": ((0.0, MAX_ENERGY),) * 3, "wave": ((-self.max_wave, self.max_wave),) * 3,
+            "status": frozenset(STATUSES), "scheme": frozenset(self.codes)}
+        checks: dict[int, tuple] = {}
+        packed = []
+        for code, msg in datagram.MESSAGES.items():
+            rows = []
+            for at, f in datagram.checked(msg):
+                j = at - msg.at(f.name)  # which element of the field
+                allowed = values[f.check] if f.kind == datagram.INT else None
+                lo_hi = (0.0, 0.0) if allowed is not None else values[f.check][j]
+                rows.append((at, "implausible_" + f.reason, lo_hi[0], lo_hi[1], allowed))
+                if allowed is not None:
+                    if not all(0 <= c < 64 for c in allowed):
+                        raise ValueError(f"{f.name}: the codes {sorted(allowed)} must lie in 0..63")
+                    packed.append(struct.pack("<Q8x", sum(1 << c for c in allowed)))  # a set as a bit mask
+                else:
+                    packed.append(struct.pack("<2d", *lo_hi))
+            checks[code] = tuple(rows)
+        object.__setattr__(self, "_checks", checks)
+        # the same bounds for the compiled decoder (common/model/_wire.c), in the order of
+        # datagram.table()'s checked elements: a float's lo and hi, or an int's allowed set
+        object.__setattr__(self, "packed", b"".join(packed))
 
-    def _extension(self, p, first: int) -> str | None:
-        """energy[3], wave[3] from ``first``, then the scheme code."""
-        e1, e2, e3, w1, w2, w3 = p[first:first + 6]
-        if not (0.0 <= e1 <= MAX_ENERGY and 0.0 <= e2 <= MAX_ENERGY and 0.0 <= e3 <= MAX_ENERGY):
-            return "implausible_energy"
-        mw = self.max_wave
-        if not (-mw <= w1 <= mw and -mw <= w2 <= mw and -mw <= w3 <= mw):
-            return "implausible_wave"
-        if p[first + 6] not in self.codes:
-            return "implausible_scheme"
+    def refusal(self, mtype: int, d) -> str | None:
+        """``d``: a decoded message (``wire.decode``'s tuple, finite floats).  None if
+        believable, else why not: the reason of its first implausible field."""
+        for at, why, lo, hi, allowed in self._checks[mtype]:
+            v = d[at]
+            if allowed is not None:
+                if v not in allowed:
+                    return why
+            elif not lo <= v <= hi:
+                return why
         return None
 
     def state(self, p) -> str | None:
-        """``p``: q1..3, qd1..3, qdd1..3, energy1..3, wave1..3, scheme of a STATE.  None if
-        believable, else why not."""
-        lo1, lo2, lo3, hi1, hi2, hi3 = self._q
-        if not (lo1 <= p[0] <= hi1 and lo2 <= p[1] <= hi2 and lo3 <= p[2] <= hi3):
-            return "implausible_position"
-        v, a = self.max_speed, self.max_accel
-        if not (-v <= p[3] <= v and -v <= p[4] <= v and -v <= p[5] <= v):
-            return "implausible_velocity"
-        if not (-a <= p[6] <= a and -a <= p[7] <= a and -a <= p[8] <= a):
-            return "implausible_acceleration"
-        return self._extension(p, 9)
+        """``p``: a STATE's payload (its fields after the header, in their order)."""
+        return self.refusal(datagram.STATE.code, (0,) * (datagram.HEADER_LEN - 1) + tuple(p))
 
     def errors(self, p) -> str | None:
-        """``p``: e1..3, ed1..3, edd1..3, status, energy1..3, wave1..3, scheme of an ERRORS."""
-        s1, s2, s3 = self._e
-        if not (-s1 <= p[0] <= s1 and -s2 <= p[1] <= s2 and -s3 <= p[2] <= s3):
-            return "implausible_position"
-        v, a = 2.0 * self.max_speed, 2.0 * self.max_accel  # differences of two believable values
-        if not (-v <= p[3] <= v and -v <= p[4] <= v and -v <= p[5] <= v):
-            return "implausible_velocity"
-        if not (-a <= p[6] <= a and -a <= p[7] <= a and -a <= p[8] <= a):
-            return "implausible_acceleration"
-        if p[9] not in STATUSES:
-            return "implausible_status"
-        return self._extension(p, 10)
+        """``p``: an ERRORS' payload."""
+        return self.refusal(datagram.ERRORS.code, (0,) * (datagram.HEADER_LEN - 1) + tuple(p))

@@ -25,9 +25,10 @@ import math
 import secrets
 from typing import Final
 
+from . import datagram
 from .events import (LINK_TRANSITIONS, Counters, DataReceived, ErrorsReceived, Event, Link, LinkDown, LinkUp,
                      PeerBye, PeerHello, PeerSession, Rejected, StateReceived)
-from .messages import MasterState, SlaveErrors
+from .messages import MasterState, SlaveErrors, Vec3
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
                    decode, decode_sealed, encode, version_of)
@@ -47,6 +48,34 @@ REPLY_EVERY_S: Final = 0.01  # a HELLO answered at once, but at most this often 
 
 def new_session_id() -> int:
     return secrets.randbits(63) or 1
+
+
+# where each field is in a decoded datagram (wire.decode's tuple), from the declaration
+# (common.core.datagram): read by name, never by a number of its own
+_TYPE: Final = datagram.HELLO.at("type")
+_SESSION: Final = datagram.HELLO.at("session")
+_ECHO: Final = datagram.HELLO.at("peer_session")
+_SEQ: Final = datagram.HELLO.at("seq")
+_T_SEND: Final = datagram.HELLO.at("t_send")
+_ANSWERS: Final = datagram.HELLO.at("answers")
+_S_Q: Final = datagram.STATE.at("q")
+_S_QD: Final = datagram.STATE.at("qd")
+_S_QDD: Final = datagram.STATE.at("qdd")
+_S_ENERGY: Final = datagram.STATE.at("energy")
+_S_WAVE: Final = datagram.STATE.at("wave")
+_S_SCHEME: Final = datagram.STATE.at("scheme")
+_E_E: Final = datagram.ERRORS.at("e")
+_E_ED: Final = datagram.ERRORS.at("ed")
+_E_EDD: Final = datagram.ERRORS.at("edd")
+_E_STATUS: Final = datagram.ERRORS.at("status")
+_E_ENERGY: Final = datagram.ERRORS.at("energy")
+_E_WAVE: Final = datagram.ERRORS.at("wave")
+_E_SCHEME: Final = datagram.ERRORS.at("scheme")
+
+
+def _vec(d: tuple, at: int) -> Vec3:
+    """The three elements of a decoded field from ``at``."""
+    return (d[at], d[at + 1], d[at + 2])
 
 
 _UP: Final = Link.UP  # read on every datagram and tick: a C static, not a lookup in the class
@@ -161,12 +190,12 @@ class Endpoint:
         if isinstance(d, str):
             return [self._reject(d)]
         # the decoder's types, declared: compiled, the checks below are native comparisons
-        mtype: int = d[0]
-        session: int = d[1]
-        echo: int = d[2]
-        seq: int = d[3]
-        t_send: float = d[4]
-        answers: int = d[5]
+        mtype: int = d[_TYPE]
+        session: int = d[_SESSION]
+        echo: int = d[_ECHO]
+        seq: int = d[_SEQ]
+        t_send: float = d[_T_SEND]
+        answers: int = d[_ANSWERS]
         if mtype != HELLO and mtype != BYE and mtype != self.expect:
             return [self._reject("wrong_direction")]
         # fresh: it echoes our current session, drawn at random at our start, so it was made
@@ -190,7 +219,7 @@ class Endpoint:
             self.last_rx = None
             self.counters.rx_accepted += 1
             return [PeerBye(session)]
-        scheme: int = d[-1]
+        scheme: int = d[_S_SCHEME if mtype == STATE else _E_SCHEME]
         if scheme != self.scheme:
             # a peer running another bilateral scheme: nothing it sends can be used here
             return [self._reject("scheme_mismatch")]
@@ -232,14 +261,13 @@ class Endpoint:
         if self.link is not _UP:  # (UP stays UP on valid: the table's self-transition)
             self._transition("valid")
             events.append(LinkUp(session))
-        # the payload starts at d[6] (the message's fields in the decoder's order)
         if mtype == STATE:
-            state = MasterState(seq, t_send, (d[6], d[7], d[8]), (d[9], d[10], d[11]), (d[12], d[13], d[14]),
-                                (d[15], d[16], d[17]), (d[18], d[19], d[20]))
+            state = MasterState(seq, t_send, q=_vec(d, _S_Q), qd=_vec(d, _S_QD), qdd=_vec(d, _S_QDD),
+                                energy=_vec(d, _S_ENERGY), wave=_vec(d, _S_WAVE))
             events.append(StateReceived(state, now - t_send))
         else:
-            errors = SlaveErrors(seq, t_send, answers, (d[6], d[7], d[8]), (d[9], d[10], d[11]),
-                                 (d[12], d[13], d[14]), d[15], (d[16], d[17], d[18]), (d[19], d[20], d[21]))
+            errors = SlaveErrors(seq, t_send, answers, e=_vec(d, _E_E), ed=_vec(d, _E_ED), edd=_vec(d, _E_EDD),
+                                 status=d[_E_STATUS], energy=_vec(d, _E_ENERGY), wave=_vec(d, _E_WAVE))
             events.append(ErrorsReceived(errors, now - t_send))
         return events
 
@@ -379,6 +407,7 @@ class Endpoint:
         self.counters.tx += 1
         return self._seal(encode(BYE, self.session, self._echo, self.seq, float(now), 0, False))
 
+    # (the groups in the declaration's order: tests decode each field by its name)
     def encode_state(self, m: MasterState, now: float) -> bytes:
         body = encode(STATE, self.session, self._echo, self._data_seq(m.seq), float(now), 0, self.key is None,
                       m.q, m.qd, m.qdd, m.energy, m.wave, self.scheme)

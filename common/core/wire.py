@@ -14,6 +14,10 @@ reference; ``common.model._wire`` is the same decoder in C (tests hold the two e
 mutated datagrams), used where it was built.  It returns None for a body outside the plain
 grammar (anything but an array of integers and floats), which the reference then names.
 
+Where each field is, its kind and its bounds are declared once, in ``datagram``; the
+constants here, the reference decoder, ``plausibility`` and the compiled decoder's table
+(handed to it at import, ``configure``) are derived from that declaration.
+
 ``encode(...)`` makes a body (and its CRC trailer when asked): ``encode_reference`` with
 msgpack, or the C encoder of ``common.model._wire``, which writes the same bytes (tests hold
 the two equal over random values) in a fraction of the time: one datagram each way every
@@ -29,25 +33,35 @@ from typing import Final
 import msgpack
 
 from ..model import kernels
+from . import datagram
 
-VERSION: Final = 3
-HELLO: Final = 1
-STATE: Final = 2
-ERRORS: Final = 3
-BYE: Final = 4
-HEADER: Final = 7                     # version, type, session, peer_session, seq, t_send, answers
-# STATE:  q[3] qd[3] qdd[3] energy[3] wave[3] (float64) scheme (int)
-# ERRORS: e[3] ed[3] edd[3] (float64) status (int) energy[3] wave[3] (float64) scheme (int)
-LENGTHS: Final = {HELLO: HEADER, BYE: HEADER, STATE: HEADER + 16, ERRORS: HEADER + 17}
-FLOATS: Final = {STATE: tuple(range(15)), ERRORS: tuple(range(9)) + tuple(range(10, 16))}
-INTS: Final = {STATE: (15,), ERRORS: (9, 16)}
+# the layout's numbers, derived from its one declaration (common.core.datagram)
+VERSION: Final = datagram.VERSION
+HELLO: Final = datagram.HELLO.code
+STATE: Final = datagram.STATE.code
+ERRORS: Final = datagram.ERRORS.code
+BYE: Final = datagram.BYE.code
+HEADER: Final = datagram.HEADER_LEN
+LENGTHS: Final = {c: m.length for c, m in datagram.MESSAGES.items()}
+# per type: the places in the array of its float64 elements, and of its int elements (the payload's)
+FLOATS: Final = {c: tuple(i for i, f in enumerate(m.elements) if f.kind == datagram.F64 and i >= HEADER)
+                 for c, m in datagram.MESSAGES.items()}
+INTS: Final = {c: tuple(i for i, f in enumerate(m.elements) if f.kind == datagram.INT and i >= HEADER)
+               for c, m in datagram.MESSAGES.items()}
+# per type: the header's (place, least value) of each id and counter, and places of its floats
+_HEAD_INTS: Final = {c: tuple((i, f.lo) for i, f in enumerate(m.elements[:HEADER]) if f.kind == datagram.U63 and i >= 2)
+                     for c, m in datagram.MESSAGES.items()}  # (version and type: checked first, by their own reasons)
+_HEAD_FLOATS: Final = tuple(i for i, f in enumerate(datagram.HEADER) if f.kind == datagram.F64)
 MAX_DATAGRAM: Final = 512             # bytes on the wire, trailer included
 MAC_LEN: Final = 16
 CRC_LEN: Final = 4
 U63: Final = (1 << 63) - 1
-# every valid body starts with a msgpack array header of 7 (fixarray) or 23-24 (array16)
-FIRST_BYTES: Final = frozenset((0x90 | HEADER, 0xDC))
+# every valid body starts with a msgpack array header: a fixarray up to 15 elements, else an array16
+FIRST_BYTES: Final = frozenset(0x90 | n if n <= 15 else 0xDC for n in LENGTHS.values())
 
+if kernels.wire is not None:
+    # the compiled decoder holds no layout of its own: it is handed the declaration's
+    kernels.wire.configure(datagram.table(), datagram.REASONS)
 _compiled: Final = kernels.wire.decode if kernels.wire is not None else None
 _compiled_sealed: Final = kernels.wire.decode_sealed if kernels.wire is not None else None
 _PACKER: Final = msgpack.Packer(use_bin_type=True, use_single_float=False)
@@ -59,7 +73,7 @@ def crc(body: bytes) -> bytes:
 
 def version_of(data: bytes) -> int | None:
     """The version field read from its byte, before any check (to name an old peer's datagrams)."""
-    i = 1 if data[0] == 0x90 | HEADER else 3
+    i = 1 if 0x90 <= data[0] <= 0x9F else 3
     if len(data) > i and data[i] < 0x80:
         return data[i]
     return None
@@ -102,36 +116,39 @@ def decode_reference(body: bytes, bounds=None) -> tuple | str:
         return "not_msgpack"
     if type(d) is not list or len(d) < HEADER:
         return "shape"
-    version, mtype, session, echo, seq, t_send, answers = d[:HEADER]
+    version, mtype = d[0], d[1]
     if type(version) is not int or version != VERSION:
         return "version"
     if type(mtype) is not int or mtype not in LENGTHS:
         return "type"
     if len(d) != LENGTHS[mtype]:
         return "length"
-    if (type(session) is not int or not 0 < session <= U63 or type(echo) is not int or not 0 <= echo <= U63
-            or type(seq) is not int or not 0 <= seq <= U63 or type(answers) is not int or not 0 <= answers <= U63
-            or (seq == 0 and mtype in (STATE, ERRORS)) or type(t_send) is not float or not math.isfinite(t_send)):
-        return "header_field"
-    payload = d[HEADER:]
-    floats, ints = FLOATS.get(mtype, ()), INTS.get(mtype, ())
-    for j in floats:
-        v = payload[j]
+    for i, lo in _HEAD_INTS[mtype]:
+        v = d[i]
+        if type(v) is not int or not lo <= v <= U63:
+            return "header_field"
+    for i in _HEAD_FLOATS:
+        if type(d[i]) is not float or not math.isfinite(d[i]):
+            return "header_field"
+    floats, ints = FLOATS[mtype], INTS[mtype]
+    for i in floats:
+        v = d[i]
         if type(v) is not float or not math.isfinite(v):
             return "payload"
-    for j in ints:
-        if type(payload[j]) is not int:
+    for i in ints:
+        if type(d[i]) is not int:
             return "payload"
     widths = _float_widths(body, len(d))
-    if widths is None or widths[5] != 8:
+    if widths is None or any(widths[i] != 8 for i in _HEAD_FLOATS):
         return "header_field"
-    if any(widths[HEADER + j] != 8 for j in floats):
+    if any(widths[i] != 8 for i in floats):
         return "payload"
-    if bounds is not None and floats:
-        why = bounds.state(payload) if mtype == STATE else bounds.errors(payload)
+    out = tuple(d[1:])
+    if bounds is not None:
+        why = bounds.refusal(mtype, out)
         if why is not None:
             return why
-    return (mtype, session, echo, seq, t_send, answers, *payload)
+    return out
 
 
 def encode_reference(mtype: int, session: int, echo: int, seq: int, t_send: float, answers: int, seal: bool,
@@ -139,7 +156,7 @@ def encode_reference(mtype: int, session: int, echo: int, seq: int, t_send: floa
     """The body of the list [VERSION, mtype, session, echo, seq, t_send, answers, *groups
     flattened], a group being an int or a tuple of numbers sent as float64; with ``seal``
     its CRC-32 trailer follows."""
-    items: list = [VERSION, mtype, session, echo, seq, float(t_send), answers]
+    items: list = [VERSION, mtype, session, echo, seq, float(t_send), answers]  # (datagram.HEADER, by name)
     for g in groups:
         if isinstance(g, int):
             items.append(g)

@@ -5,6 +5,12 @@
  *   None for a body outside the plain grammar (anything but one msgpack array of integers
  *   and floats), which the Python reference then names.  tests/test_wire.py holds the two
  *   equal over mutated datagrams.
+ *
+ * No field's place, kind or bound is written here: configure(table, reasons) hands over the
+ * layout that common/core/datagram.py declares (datagram.table(): per message type, each
+ * element's kind, least value and plausibility reason), once, at wire.py's import; the
+ * bounds' values come with each call (plausibility.Bounds.packed, in the table's order).
+ * What stays here is msgpack's grammar and the order of the checks.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -12,10 +18,24 @@
 #include <stdint.h>
 #include <string.h>
 
-#define VERSION 3
-#define HEADER 7
-#define MAX_ELEMS 24
+#define CAPACITY 64   /* the most elements a configured message may have */
+#define MAX_TYPES 16
+#define MAX_REASONS 16
 #define U63 0x7fffffffffffffffULL
+
+enum field_kind { F_U63 = 0, F_F64 = 1, F_INT = 2 };  /* datagram.KIND_CODES */
+
+typedef struct {
+    int code, length, data;
+    unsigned char kind[CAPACITY];
+    uint16_t lo[CAPACITY];
+    unsigned char reason[CAPACITY];  /* 0: unchecked; else 1 + its index in reasons */
+    int check_base;                  /* its first checked element's place in the packed bounds */
+} layout;
+
+static int configured, version, header_len, ntypes, max_len, nchecked;
+static layout types[MAX_TYPES];
+static PyObject *reasons[MAX_REASONS + 1];
 
 enum kind { K_UINT, K_INT, K_F32, K_F64 };
 
@@ -56,7 +76,7 @@ static int parse(const unsigned char *b, Py_ssize_t len, elem *e, int *count) {
     else if (b[0] == 0xdc) { if (len < 3) return -1; n = be(b + 1, 2); pos = 3; }
     else if (b[0] == 0xdd) { if (len < 5) return -1; n = be(b + 1, 4); pos = 5; }
     else return 0;
-    if (n > MAX_ELEMS) return 0;  /* no valid datagram is longer: the reference names it */
+    if (n > (uint64_t)max_len) return 0;  /* no valid datagram is longer: the reference names it */
     for (uint64_t j = 0; j < n; j++) {
         if (pos >= len) return -1;
         unsigned char m = b[pos];
@@ -101,71 +121,131 @@ static int parse(const unsigned char *b, Py_ssize_t len, elem *e, int *count) {
 
 static int is_int(const elem *x) { return x->k == K_UINT || x->k == K_INT; }
 static int is_float(const elem *x) { return x->k == K_F32 || x->k == K_F64; }
-static int u_in(const elem *x, uint64_t lo) { return x->k == K_UINT && x->u >= lo && x->u <= U63; }
 
 static PyObject *reason(const char *r) { return PyUnicode_FromString(r); }
 
-/* the plausibility bounds of common/core/plausibility.py (Bounds.packed, 16 float64; B[15] the largest registered scheme code) */
-static double num(const elem *x) { return x->k == K_UINT ? (double)x->u : (x->k == K_INT ? (double)x->i : x->f); }
+static PyObject *named(int r) { Py_INCREF(reasons[r]); return reasons[r]; }
 
-static const char *extension(const double *B, const elem *p) {  /* energy[3] wave[3] scheme */
-    for (int j = 0; j < 3; j++) { double v = num(&p[j]); if (!(0.0 <= v && v <= B[13])) return "implausible_energy"; }
-    for (int j = 3; j < 6; j++) { double v = num(&p[j]); if (!(-B[14] <= v && v <= B[14])) return "implausible_wave"; }
-    if (!(p[6].k == K_UINT && (double)p[6].u <= B[15])) return "implausible_scheme";
+/* configure(table: bytes, reasons: tuple[str, ...]): the layout of datagram.table() */
+static PyObject *configure(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 2 || !PyBytes_Check(args[0]) || !PyTuple_Check(args[1])
+        || PyTuple_GET_SIZE(args[1]) > MAX_REASONS) {
+        PyErr_SetString(PyExc_TypeError, "configure(table: bytes, reasons: tuple of at most 16 str)");
+        return NULL;
+    }
+    const unsigned char *t = (const unsigned char *)PyBytes_AS_STRING(args[0]);
+    Py_ssize_t len = PyBytes_GET_SIZE(args[0]), pos = 0;
+    int nr = (int)PyTuple_GET_SIZE(args[1]);
+#define U16(dst) do { if (pos + 2 > len) goto bad; (dst) = t[pos] | t[pos + 1] << 8; pos += 2; } while (0)
+    int v, h, nt;
+    U16(v); U16(h); U16(nt);
+    if (nt < 1 || nt > MAX_TYPES || h < 2 || v > 127) goto bad;
+    layout parsed[MAX_TYPES];
+    int longest = 0, checked = 0;
+    for (int i = 0; i < nt; i++) {
+        layout *m = &parsed[i];
+        U16(m->code); U16(m->length); U16(m->data);
+        if (m->length > CAPACITY || m->length < h) goto bad;
+        m->check_base = checked;
+        for (int j = 0; j < m->length; j++) {
+            int kind, lo, r;
+            U16(kind); U16(lo); U16(r);
+            if (kind > F_INT || r > nr || (r && j < h)) goto bad;
+            m->kind[j] = (unsigned char)kind;
+            m->lo[j] = (uint16_t)lo;
+            m->reason[j] = (unsigned char)r;
+            checked += r != 0;
+        }
+        if (m->length > longest) longest = m->length;
+    }
+    if (pos != len) goto bad;
+#undef U16
+    for (int i = 0; i < nr; i++)
+        if (!PyUnicode_Check(PyTuple_GET_ITEM(args[1], i))) goto bad;
+    for (int i = 0; i < nr; i++) {
+        PyObject *r = PyTuple_GET_ITEM(args[1], i);
+        Py_INCREF(r);
+        Py_XSETREF(reasons[i + 1], r);
+    }
+    memcpy(types, parsed, sizeof parsed);
+    version = v; header_len = h; ntypes = nt; max_len = longest; nchecked = checked;
+    configured = 1;
+    Py_RETURN_NONE;
+bad:
+    PyErr_SetString(PyExc_ValueError, "configure: not a layout of datagram.table()");
     return NULL;
 }
 
-static const char *implausible(const double *B, int mtype, const elem *p) {
-    double v[9];
-    for (int j = 0; j < 9; j++) v[j] = num(&p[j]);
-    if (mtype == 2) {
-        for (int j = 0; j < 3; j++) if (!(B[j] <= v[j] && v[j] <= B[3 + j])) return "implausible_position";
-        for (int j = 3; j < 6; j++) if (!(-B[6] <= v[j] && v[j] <= B[6])) return "implausible_velocity";
-        for (int j = 6; j < 9; j++) if (!(-B[7] <= v[j] && v[j] <= B[7])) return "implausible_acceleration";
-        return extension(B, p + 9);
+static double num(const elem *x) { return x->k == K_UINT ? (double)x->u : (x->k == K_INT ? (double)x->i : x->f); }
+
+/* the first implausible element's reason, or 0: B holds 16 bytes per checked element, a
+ * float's lo and hi or an int's allowed values as a bit mask (plausibility.Bounds.packed) */
+static int implausible(const unsigned char *B, const layout *m, const elem *e) {
+    const unsigned char *b = B + 16 * (Py_ssize_t)m->check_base;
+    for (int j = header_len; j < m->length; j++) {
+        if (!m->reason[j]) continue;
+        const elem *x = &e[j];
+        if (m->kind[j] == F_INT) {
+            uint64_t mask;
+            memcpy(&mask, b, 8);  /* (little-endian, as struct "<Q" packed it: assembled below where not) */
+#if !(defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__)
+            mask = 0;
+            for (int k = 7; k >= 0; k--) mask = (mask << 8) | b[k];
+#endif
+            if (!(x->k == K_UINT && x->u < 64 && (mask >> x->u) & 1)) return m->reason[j];
+        } else {
+            double lo, hi, v = num(x);
+            memcpy(&lo, b, 8);
+            memcpy(&hi, b + 8, 8);
+            if (!(lo <= v && v <= hi)) return m->reason[j];
+        }
+        b += 16;
     }
-    for (int j = 0; j < 3; j++) if (!(-B[8 + j] <= v[j] && v[j] <= B[8 + j])) return "implausible_position";
-    for (int j = 3; j < 6; j++) if (!(-B[11] <= v[j] && v[j] <= B[11])) return "implausible_velocity";
-    for (int j = 6; j < 9; j++) if (!(-B[12] <= v[j] && v[j] <= B[12])) return "implausible_acceleration";
-    if (!(p[9].k == K_UINT && p[9].u <= 3)) return "implausible_status";
-    return extension(B, p + 10);
+    return 0;
 }
 
 static PyObject *decode_parsed(PyObject *self, const unsigned char *b, Py_ssize_t len, PyObject *bounds) {
     (void)self;
-    if (!(bounds == Py_None || (PyBytes_Check(bounds) && PyBytes_GET_SIZE(bounds) == 16 * (Py_ssize_t)sizeof(double)))) {
-        PyErr_SetString(PyExc_TypeError, "decode: bounds are bytes (16 float64) or None");
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "decode: configure() first (common.core.wire does at import)");
         return NULL;
     }
-    const double *B = bounds == Py_None ? NULL : (const double *)PyBytes_AS_STRING(bounds);
-    elem e[MAX_ELEMS];
+    if (!(bounds == Py_None || (PyBytes_Check(bounds) && PyBytes_GET_SIZE(bounds) == 16 * (Py_ssize_t)nchecked))) {
+        PyErr_SetString(PyExc_TypeError, "decode: bounds are bytes (plausibility.Bounds.packed) or None");
+        return NULL;
+    }
+    const unsigned char *B = bounds == Py_None ? NULL : (const unsigned char *)PyBytes_AS_STRING(bounds);
+    elem e[CAPACITY];
     int n = 0;
     int rc = parse(b, len, e, &n);
     if (rc == 0) Py_RETURN_NONE;
     if (rc < 0) return reason("not_msgpack");
-    if (n < HEADER) return reason("shape");
-    if (!(e[0].k == K_UINT && e[0].u == VERSION)) return reason("version");
-    if (!(e[1].k == K_UINT && e[1].u >= 1 && e[1].u <= 4)) return reason("type");
-    int mtype = (int)e[1].u;
-    int expect = (mtype == 2) ? HEADER + 16 : (mtype == 3) ? HEADER + 17 : HEADER;
-    if (n != expect) return reason("length");
-    if (!u_in(&e[2], 1) || !u_in(&e[3], 0) || !u_in(&e[4], 0) || !u_in(&e[6], 0)
-        || ((mtype == 2 || mtype == 3) && e[4].u == 0) || !is_float(&e[5]) || !isfinite(e[5].f))
-        return reason("header_field");
-    /* the float and int positions of the payload (common/core/wire.py FLOATS, INTS) */
-    int nf = (mtype == 2 || mtype == 3) ? 15 : 0;
-    int fl[16];
-    for (int j = 0; j < nf; j++) fl[j] = (mtype == 3 && j >= 9) ? j + 1 : j;
-    for (int j = 0; j < nf; j++)
-        if (!is_float(&e[HEADER + fl[j]]) || !isfinite(e[HEADER + fl[j]].f)) return reason("payload");
-    if (mtype == 2 && !is_int(&e[HEADER + 15])) return reason("payload");
-    if (mtype == 3 && (!is_int(&e[HEADER + 9]) || !is_int(&e[HEADER + 16]))) return reason("payload");
-    if (e[5].k != K_F64) return reason("header_field");
-    for (int j = 0; j < nf; j++)
-        if (e[HEADER + fl[j]].k != K_F64) return reason("payload");
-    if (B != NULL && nf) {
-        const char *why = implausible(B, mtype, e + HEADER);
-        if (why) return reason(why);
+    if (n < header_len) return reason("shape");
+    if (!(e[0].k == K_UINT && e[0].u == (uint64_t)version)) return reason("version");
+    const layout *m = NULL;
+    for (int i = 0; i < ntypes && e[1].k == K_UINT; i++)
+        if (e[1].u == (uint64_t)types[i].code) m = &types[i];
+    if (m == NULL) return reason("type");
+    if (n != m->length) return reason("length");
+    /* the kinds, header then payload; then the float64 widths, header then payload (the reference's order) */
+    for (int j = 2; j < header_len; j++) {
+        const elem *x = &e[j];
+        if (m->kind[j] == F_U63 ? !(x->k == K_UINT && x->u >= m->lo[j] && x->u <= U63)
+            : m->kind[j] == F_F64 ? !(is_float(x) && isfinite(x->f)) : !is_int(x))
+            return reason("header_field");
+    }
+    for (int j = header_len; j < n; j++) {
+        const elem *x = &e[j];
+        if (m->kind[j] == F_F64 ? !(is_float(x) && isfinite(x->f)) : !is_int(x)) return reason("payload");
+    }
+    for (int j = 2; j < header_len; j++)
+        if (m->kind[j] == F_F64 && e[j].k != K_F64) return reason("header_field");
+    for (int j = header_len; j < n; j++)
+        if (m->kind[j] == F_F64 && e[j].k != K_F64) return reason("payload");
+    if (B != NULL) {
+        int why = implausible(B, m, e);
+        if (why) return named(why);
     }
     PyObject *out = PyTuple_New(n - 1);
     if (!out) return NULL;
@@ -183,7 +263,7 @@ static PyObject *decode_parsed(PyObject *self, const unsigned char *b, Py_ssize_
 
 static PyObject *decode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2 || !PyBytes_Check(args[0])) {
-        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (16 float64) | None)");
+        PyErr_SetString(PyExc_TypeError, "decode(body: bytes, bounds: bytes (plausibility.Bounds.packed) | None)");
         return NULL;
     }
     return decode_parsed(self, (const unsigned char *)PyBytes_AS_STRING(args[0]), PyBytes_GET_SIZE(args[0]), args[1]);
@@ -398,14 +478,23 @@ static unsigned char *put_int(unsigned char *o, PyObject *v) {
     return put_be(o, 0xd3, (uint64_t)x, 8);
 }
 
+/* encode(*header, seal, *groups): the header's fields after the version (their kinds those
+ * of the configured layout: floats as float64, the rest ints), then groups, each an int or
+ * a tuple of numbers sent as float64 */
 static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    if (nargs < 7) {
+    if (!configured) {
+        PyErr_SetString(PyExc_RuntimeError, "encode: configure() first (common.core.wire does at import)");
+        return NULL;
+    }
+    const int h = header_len - 1;  /* the header's arguments; args[h] is seal */
+    const unsigned char *kind = types[0].kind;  /* (every type has the one header) */
+    if (nargs < h + 1) {
         PyErr_SetString(PyExc_TypeError, "encode(mtype, session, echo, seq, t_send, answers, seal, *groups)");
         return NULL;
     }
-    Py_ssize_t count = HEADER;
-    for (Py_ssize_t a = 7; a < nargs; a++) {
+    Py_ssize_t count = header_len;
+    for (Py_ssize_t a = h + 1; a < nargs; a++) {
         PyObject *g = args[a];
         if (PyTuple_Check(g)) count += PyTuple_GET_SIZE(g);
         else if (PyLong_Check(g)) count += 1;
@@ -418,25 +507,26 @@ static PyObject *encode(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_ValueError, "encode: too many elements for a datagram");
         return NULL;
     }
-    for (int a = 0; a < 6; a++)
-        if (a != 4 && !PyLong_Check(args[a])) {
-            PyErr_SetString(PyExc_TypeError, "encode: mtype, session, echo, seq and answers are ints");
+    for (int a = 0; a < h; a++)
+        if (kind[a + 1] != F_F64 && !PyLong_Check(args[a])) {
+            PyErr_SetString(PyExc_TypeError, "encode: the header's ids and counters are ints");
             return NULL;
         }
     unsigned char buf[3 + 9 * ENCODE_MAX_ELEMS + 4];
     unsigned char *o = buf;
     if (count <= 15) *o++ = (unsigned char)(0x90 | count);
     else o = put_be(o, 0xdc, (uint64_t)count, 2);
-    *o++ = VERSION;  /* a positive fixint */
-    for (int a = 0; a < 4 && o; a++) o = put_int(o, args[a]);  /* mtype, session, echo, seq */
-    if (!o) return NULL;
-    double t = PyFloat_AsDouble(args[4]);
-    if (t == -1.0 && PyErr_Occurred()) return NULL;
-    o = put_double(o, t);
-    if (!(o = put_int(o, args[5]))) return NULL;
-    int seal = PyObject_IsTrue(args[6]);
+    *o++ = (unsigned char)version;  /* a positive fixint (configure takes one below 128) */
+    for (int a = 0; a < h; a++) {
+        if (kind[a + 1] == F_F64) {
+            double t = PyFloat_AsDouble(args[a]);
+            if (t == -1.0 && PyErr_Occurred()) return NULL;
+            o = put_double(o, t);
+        } else if (!(o = put_int(o, args[a]))) return NULL;
+    }
+    int seal = PyObject_IsTrue(args[h]);
     if (seal < 0) return NULL;
-    for (Py_ssize_t a = 7; a < nargs; a++) {
+    for (Py_ssize_t a = h + 1; a < nargs; a++) {
         PyObject *g = args[a];
         if (PyLong_Check(g)) {
             if (!(o = put_int(o, g))) return NULL;
@@ -463,6 +553,8 @@ static PyMethodDef methods[] = {
      "decode(body, bounds): tuple, reason, or None (outside the plain grammar)"},
     {"decode_sealed", (PyCFunction)(void (*)(void))decode_sealed, METH_FASTCALL,
      "decode_sealed(datagram, bounds): 'integrity' when its CRC-32 trailer does not match, else decode(body, bounds)"},
+    {"configure", (PyCFunction)(void (*)(void))configure, METH_FASTCALL,
+     "configure(table, reasons): the layout of common.core.datagram.table() and its plausibility reasons"},
     {"encode", (PyCFunction)(void (*)(void))encode, METH_FASTCALL,
      "encode(mtype, session, echo, seq, t_send, answers, seal, *groups): the body (and its CRC-32 when seal)"},
     {NULL, NULL, 0, NULL},
