@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from common.experiments.trace import TRACE_COLUMNS, write_trace
+from common.experiments.trace import COL, TRACE_COLUMNS, joint_cols, write_trace
 from common.experiments.virtual import run_virtual
 from common.experiments.metrics import intervals
 from common.settings import load_scenario, load_side_config
@@ -18,7 +18,6 @@ pytestmark = pytest.mark.slow
 
 MASTER = load_side_config("config/master.yaml", "master")
 SLAVE = load_side_config("config/slave.yaml", "slave")
-COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}
 PAPER_BOUND_DEG = (2.0, 6.0, 6.0)  # the tracking the paper reports in free motion
 
 
@@ -163,10 +162,11 @@ def test_the_summary_is_the_same_whether_time_is_searched_or_masked(runs):
     of the same run, and the episodes of one error the same list."""
     from common.experiments import metrics
     tr = runs[("paper", 500.0)].trace
-    t, e = tr[:, 0], tr[:, COL["e_m1"]]
+    t, e = tr[:, COL["t"]], tr[:, COL["e_m1"]]
     for eps in (np.radians(1.0), np.radians(3.0)):
         assert metrics.threshold_episodes(t, e, eps, 0.25, True) == metrics.threshold_episodes(t, e, eps, 0.25, False)
-    args = (tr[:, 0], tr[:, 7:10], tr[:, 16:19], tr[:, 19], MASTER.thresholds.eps, 0.0, 1.0)
+    args = (tr[:, COL["t"]], tr[:, joint_cols("e_m")], tr[:, joint_cols("tau_h")], tr[:, COL["contact"]], MASTER.thresholds.eps,
+            0.0, 1.0)
     searched = metrics.summarize(*args)
     real = metrics._in_order
     try:

@@ -257,7 +257,7 @@ def test_the_audit_sees_the_energy_a_non_passive_torque_puts_in():
 def test_omni_without_the_controllers_the_observers_go_negative_on_the_wall(delay):
     m, s = configs("tdpa", passivity_control=False)
     res = run_virtual(load_scenario(WALL), m, s, delay_ms=delay)
-    assert min(res.trace[:, 22].min(), res.trace[:, 23].min()) < -1e-4
+    assert min(res.trace[:, COL["energy_m"]].min(), res.trace[:, COL["energy_s"]].min()) < -1e-4
 
 
 @pytest.mark.slow

@@ -129,17 +129,17 @@ def test_a_full_disk_is_one_clear_error_and_exit_1(tmp_path):
 
 
 def test_a_trace_whose_last_line_was_cut_is_read_without_it_and_said(tmp_path, caplog):
-    from common.experiments.trace import TRACE_COLUMNS, read_csv
+    from common.experiments.trace import COL, TRACE_COLUMNS, read_csv
     rng = np.random.default_rng(3)
     a = rng.normal(size=(50, len(TRACE_COLUMNS)))
-    a[:, 0] = np.arange(50) / 1600.0
+    a[:, COL["t"]] = np.arange(50) / 1600.0
     path = tmp_path / "t.csv"
     write_trace(path, a)
     whole = path.read_text()
     path.write_text(whole + whole.splitlines()[5][:17])  # half a row, no newline: a write cut short
     with caplog.at_level("WARNING"):
         got = read_csv(path)
-    assert len(got["t"]) == 50 and np.allclose(got["t"], a[:, 0])
+    assert len(got["t"]) == 50 and np.allclose(got["t"], a[:, COL["t"]])
     assert any("incomplete" in r.message for r in caplog.records)
     lines = whole.splitlines()
     lines[10] = lines[10][:12]  # a short line in the middle is not a cut write: an error
@@ -166,12 +166,12 @@ def test_the_rows_go_by_shared_memory_and_a_writer_that_stands_still_never_holds
     # over; with the rows on the pipe the first call would never return until it went on.
     import threading
 
-    from common.experiments.trace import TRACE_COLUMNS, format_rows_reference
+    from common.experiments.trace import COL, TRACE_COLUMNS, format_rows_reference
     from common.experiments.trace_writer import TraceWriter
     rng = np.random.default_rng(11)
     chunks = [rng.normal(size=(16384, len(TRACE_COLUMNS))) for _ in range(4)]
     for c in chunks:
-        c[:, 19:22] = rng.integers(0, 3, (len(c), 3))  # the integer columns
+        c[:, COL["contact"]:COL["contact_mask"] + 1] = rng.integers(0, 3, (len(c), 3))  # the integer columns
     out = tmp_path / "run"
     out.mkdir()
     w = TraceWriter(out, figures=False)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.rows import gravity3_rows
-from .trace import COL
+from .trace import joint_cols
 
 JUMP_NM = 0.1  # N*m: a step a hand feels as a tap
 LIMIT_J = 2.0e-3      # the most the controllers and the channel may put into the devices (issue 27)
@@ -30,8 +30,7 @@ MAX_CHATTER = 20      # ticks with a master torque jump over JUMP_NM, at most
 
 
 def _cols(trace: np.ndarray, prefix: str) -> np.ndarray:
-    first = COL[f"{prefix}1"]
-    return trace[:, first:first + 3]
+    return trace[:, joint_cols(prefix)]
 
 
 def _gravity(k, q: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..model.rows import gravity3_rows, tip_positions
-from .trace import COL
+from .trace import COL, joint_cols
 from .energy_audit import device_energy
 
 JOINTS = (0, 1, 2)
@@ -116,8 +116,8 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     slave torque at its limit (a limit cycle spends its time there); ``contact_s`` in all.
     """
 
-    t, qs = trace[:, 0], trace[:, 4:7]
-    contact = trace[:, 19] > 0.5
+    t, qs = trace[:, COL["t"]], trace[:, joint_cols("q_s")]
+    contact = trace[:, COL["contact"]] > 0.5
     out: dict = {"contact_s": round(float(contact.sum() * (t[1] - t[0])) if len(t) > 1 else 0.0, 4)}
     depth_max, force_max = 0.0, 0.0
     # a surface is penetrated only while the slave touches something: the tips are computed at
@@ -137,12 +137,13 @@ def contact_quality(trace: np.ndarray, obstacles, torque_limit: float = 0.35) ->
     out["peak_force_n"] = round(force_max, 3)
     if contact.sum() > 1:
         both = contact[1:] & contact[:-1]
-        for name, cols in (("slave", slice(13, 16)), ("master", slice(16, 19))):
+        for name, cols in (("slave", joint_cols("tau_s")), ("master", joint_cols("tau_h"))):
             x = trace[:, cols]
             d = np.abs(x[1:][both] - x[:-1][both])  # (np.diff's values, at the contact rows only)
             out[f"chatter_{name}_nm"] = {"rms": round(float(np.sqrt((d ** 2).mean())), 5) if d.size else 0.0,
                                          "max": round(float(d.max()), 5) if d.size else 0.0}
-        sat = (np.abs(trace[contact, 13:16]) >= torque_limit - 1e-6).any(axis=1)  # (the contact rows only)
+        # (the contact rows only)
+        sat = (np.abs(trace[contact, joint_cols("tau_s")]) >= torque_limit - 1e-6).any(axis=1)
         out["saturated_fraction"] = round(float(sat.mean()), 4)
     return out
 
@@ -160,9 +161,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     the run ends at rest after its last contact; ``audit``: ``energy_audit.device_energy``.
     """
     def cols(prefix):
-        first = COL[f"{prefix}1"]
-        assert COL[f"{prefix}3"] == first + 2  # side by side in TRACE_COLUMNS: a view, not a copy
-        return trace[:, first:first + 3]
+        return trace[:, joint_cols(prefix)]
     t = trace[:, COL["t"]]
     qm, qs, tau_h, env = cols("q_m"), cols("q_s"), cols("tau_h"), cols("tau_env")
     energy_m, energy_s = trace[:, COL["energy_m"]], trace[:, COL["energy_s"]]

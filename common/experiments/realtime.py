@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ..settings.reader import EXIT_CONFIG, output_dir
 from .metrics import scheme_metrics, summarize
-from .trace import merge_traces, write_summary, write_trace
+from .trace import COL, joint_cols, merge_traces, write_summary, write_trace
 
 STARTUP_MARGIN_S = 3.0
 
@@ -170,12 +170,12 @@ def report(out: Path, scenario, mcfg, delay_ms: float, figures: bool = True, int
     ``interrupted``: the run was cut short (a Ctrl-C); the summary says so, with the duration
     the trace reached, not the scenario's (and so does a daemon stopped by a signal early)."""
     trace = merge_traces(out / "master.csv", out / "slave.csv")
-    trace = trace[trace[:, 0] <= scenario.duration_s]
+    trace = trace[trace[:, COL["t"]] <= scenario.duration_s]
     write_trace(out / "trace.csv", trace)
-    summary = summarize(trace[:, 0], trace[:, 7:10], trace[:, 16:19], trace[:, 19], mcfg.thresholds.eps,
-                        back_delay_s=delay_ms / 1000.0, startup_s=scenario.startup_s)
+    summary = summarize(trace[:, COL["t"]], trace[:, joint_cols("e_m")], trace[:, joint_cols("tau_h")],
+                        trace[:, COL["contact"]], mcfg.thresholds.eps, back_delay_s=delay_ms / 1000.0, startup_s=scenario.startup_s)
     daemons = {r: json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave")}
-    reached = float(trace[-1, 0]) if len(trace) else 0.0
+    reached = float(trace[-1, COL["t"]]) if len(trace) else 0.0
     # a daemon stopped by a signal before the scenario's end is a run cut short too
     interrupted = interrupted or (reached < scenario.duration_s - 0.5 and any(
         str(d.get("exit_reason", "")).startswith("signal_") for d in daemons.values()))

@@ -233,11 +233,12 @@ def feedback_direction(trace_csv: Path, eps_deg=(3.0, 7.0, 7.0), always: bool = 
     import numpy as np
 
     from ..model.dynamics import OmniParameters, gravity3
+    from .trace import joint_cols
     d = np.loadtxt(trace_csv, delimiter=",", skiprows=1, ndmin=2)
-    e, tau = d[:, 7:10], d[:, 16:19].copy()
+    e, tau = d[:, joint_cols("e_m")], d[:, joint_cols("tau_h")].copy()
     if always:
         k = OmniParameters().k
-        n = np.array([gravity3(k, q2, q3) for q2, q3 in d[:, 2:4]])
+        n = np.array([gravity3(k, q2, q3) for q2, q3 in d[:, joint_cols("q_m")][:, 1:3]])  # (joints 2 and 3)
         tau -= n
     out = []
     for j in range(3):

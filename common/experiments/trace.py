@@ -28,6 +28,17 @@ on the master (N*m), the interaction it feels now (N*m; it perceives it reaction
 state (0 push, 1 hold, 2 withdrawn, 3 scripted) and where in its script it is (s)."""
 log = logging.getLogger("teleop.trace")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
+
+
+def joint_cols(prefix: str) -> slice:
+    """The columns ``prefix1`` .. ``prefix3`` (one per joint, side by side in TRACE_COLUMNS):
+    ``trace[:, joint_cols("e_m")]`` is a view of a trace's three, not a copy."""
+    first = COL[f"{prefix}1"]
+    if TRACE_COLUMNS[first:first + 3] != (f"{prefix}1", f"{prefix}2", f"{prefix}3"):
+        raise KeyError(f"{prefix}1..3 are not side by side in TRACE_COLUMNS")
+    return slice(first, first + 3)
+
+
 CSV_HEADER = (",".join(TRACE_COLUMNS) + "\n").encode()  # trace.csv's first line
 FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3 + ["%.7g"] * 7 + ["%.6f"]
 
@@ -117,12 +128,18 @@ def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, met
     from ..runtime.mcap_trace import McapSink
     with open(path, "wb") as f:
         sink = McapSink(f, ("master", "slave"), metadata=metadata, scene=_scene(obstacles))
+        from .virtual import EXTRA_COLUMNS
+        x_col = {name: i for i, name in enumerate(EXTRA_COLUMNS)}
+        qd_m, qd_s = slice(x_col["qd_m1"], x_col["qd_m3"] + 1), slice(x_col["qd_s1"], x_col["qd_s3"] + 1)
+        mode_m, mode_s, link_s, faults_s = x_col["mode_m"], x_col["mode_s"], x_col["link_s"], x_col["faults_s"]
+        t_, link_ok, mask = COL["t"], COL["link_ok"], COL["contact_mask"]
+        q_m, q_s, tau_h, tau_s, e_m, e_s = (joint_cols(p) for p in ("q_m", "q_s", "tau_h", "tau_s", "e_m", "e_s"))
         for r, x in zip(trace, extra):
-            t = float(r[0])
-            link_m = r[20] > 0.5
-            sink.add("master", t, r[1:4], x[0:3], r[16:19], r[7:10], thresholds, int(x[6]), link_m, 0, 0)
-            sink.add("slave", t, r[4:7], x[3:6], r[13:16], r[10:13], (0.0, 0.0, 0.0), int(x[7]), x[8] > 0.5,
-                     int(x[9]), int(r[21]))
+            t = float(r[t_])
+            sink.add("master", t, r[q_m], x[qd_m], r[tau_h], r[e_m], thresholds, int(x[mode_m]), r[link_ok] > 0.5,
+                     0, 0)
+            sink.add("slave", t, r[q_s], x[qd_s], r[tau_s], r[e_s], (0.0, 0.0, 0.0), int(x[mode_s]), x[link_s] > 0.5,
+                     int(x[faults_s]), int(r[mask]))
         sink.close()
         return sink.messages
 

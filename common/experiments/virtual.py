@@ -34,7 +34,7 @@ from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
 from .metrics import contact_quality, scheme_metrics, summarize
-from .trace import TRACE_COLUMNS
+from .trace import COL, TRACE_COLUMNS, joint_cols
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
 MASTER_SESSION, SLAVE_SESSION = 0x6D61737465720001, 0x736C617665720001
@@ -174,8 +174,8 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     if len(rows) != 8 * n * len(TRACE_COLUMNS) or (xrows is not None and len(xrows) != 8 * n * len(EXTRA_COLUMNS)):
         raise AssertionError(f"the lockstep's rows do not match TRACE_COLUMNS/EXTRA_COLUMNS: {len(rows)} bytes")
     rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS))  # (rows is not changed again)
-    summary = summarize(rec[:, 0], rec[:, 7:10], rec[:, 16:19], rec[:, 19],
-                        master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)
+    summary = summarize(rec[:, COL["t"]], rec[:, joint_cols("e_m")], rec[:, joint_cols("tau_h")],
+                        rec[:, COL["contact"]], master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)
     mc, sc = master.endpoint.counters, slave.endpoint.counters
     summary.update({
         "scenario": scenario.name, "mode": "virtual", "delay_ms_each_way": delay_s * 1000.0,
