@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from common.experiments.trace import COL, TRACE_COLUMNS, joint_cols, write_trace
+from common.experiments.trace import COL, joint_cols, write_trace
 from common.experiments.virtual import run_virtual
 from common.experiments.metrics import intervals
 from common.settings import load_scenario, load_side_config

@@ -8,7 +8,7 @@ import msgpack
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from common.core import wire
+from common.core import datagram, wire
 from common.core.messages import MasterState, SlaveErrors
 from common.core.plausibility import Bounds
 from common.core.protocol import Endpoint, ErrorsReceived, Rejected, StateReceived
@@ -53,6 +53,35 @@ def mutate(data: bytes, draw_ops) -> bytes:
     return bytes(b)
 
 
+def plain(fields: tuple) -> bytes:
+    """The body an encoder of this package writes for these decoded fields (floats as float64,
+    ints in their shortest form): the grammar the C decoder reads."""
+    return msgpack.Packer(use_bin_type=True, use_single_float=False).pack([wire.VERSION, *fields])
+
+
+def outside_plain_grammar(body: bytes) -> bool:
+    """Not one msgpack array of at most the longest message's elements, each an int or a
+    float: the only bodies the C decoder may hand over to the reference (returning None)."""
+    try:
+        d = msgpack.unpackb(body, raw=True, strict_map_key=False)
+    except Exception:  # (not msgpack, or bytes after it: where an invalid marker comes first, None too)
+        return True
+    return type(d) is not list or len(d) > max(wire.LENGTHS.values()) or any(type(x) not in (int, float) for x in d)
+
+
+def assert_c_decodes_as_the_reference(body: bytes, bounds) -> None:
+    """Where the C decoder answers, its answer is the reference's; where it gives up (None),
+    the body is outside its plain grammar and the reference refuses it, or reads fields the C
+    decoder could not because they are spelled in another msgpack form."""
+    fast = kernels.wire.decode(body, bounds.packed if bounds else None)
+    ref = wire.decode_reference(body, bounds)
+    if fast is None:
+        assert outside_plain_grammar(body), (body.hex(), ref)
+        assert isinstance(ref, str) or plain(ref) != body, (body.hex(), ref)
+    else:
+        assert fast == ref, body.hex()
+
+
 ops = st.lists(st.tuples(st.sampled_from(["flip", "byte", "drop", "insert"]), st.integers(0, 200),
                          st.integers(0, 255)), min_size=1, max_size=3)
 
@@ -64,9 +93,7 @@ ops = st.lists(st.tuples(st.sampled_from(["flip", "byte", "drop", "insert"]), st
 def test_the_compiled_decoder_equals_the_reference(datagram, mutation, keep_trailer):
     body = mutate(datagram[:-4], mutation)
     for bounds in (None, BOUNDS):
-        fast = kernels.wire.decode(body, bounds.packed if bounds else None)
-        if fast is not None:  # None: outside the plain grammar, the reference names it
-            assert fast == wire.decode_reference(body, bounds)
+        assert_c_decodes_as_the_reference(body, bounds)
 
 
 @pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here")
@@ -79,9 +106,7 @@ def test_the_compiled_decoder_equals_the_reference_on_any_array_of_numbers(value
     except OverflowError:  # (a float64 that float32 cannot hold)
         return
     for bounds in (None, BOUNDS):
-        fast = kernels.wire.decode(body, bounds.packed if bounds else None)
-        if fast is not None:
-            assert fast == wire.decode_reference(body, bounds)
+        assert_c_decodes_as_the_reference(body, bounds)
 
 
 # every value an encoder argument can carry: the ints over msgpack's whole range of forms
@@ -145,7 +170,11 @@ def test_the_sealed_decoder_checks_the_crc_then_decodes_as_the_reference(datagra
     body, trailer = data[:-4], data[-4:]
     want = "integrity" if trailer != wire.crc(body) else wire.decode_reference(body, BOUNDS)
     assert wire.decode_sealed(data, BOUNDS) == want
-    assert kernels.wire.decode_sealed(data, BOUNDS.packed) in (want, None)
+    fast = kernels.wire.decode_sealed(data, BOUNDS.packed)
+    if fast is None:  # the CRC matched and the body is outside the plain grammar: the reference decides
+        assert trailer == wire.crc(body) and outside_plain_grammar(body)
+    else:
+        assert fast == want
 
 
 def _plausible(ev):
@@ -226,3 +255,85 @@ def test_a_message_is_equal_and_printed_by_every_field_its_constructor_takes():
     assert a != e and (a == 1) is False
     assert repr(e) == ("SlaveErrors(seq=1, t_send=0.5, answers=1, e=(0.0, 0.0, 0.0), ed=(0.0, 0.0, 0.0), "
                        "edd=(0.0, 0.0, 0.0), status=2, energy=(0.0, 0.0, 0.0), wave=(0.0, 0.0, 0.0))")
+
+
+# -- the layout's one declaration (common/core/datagram.py) ---------------------------
+
+def _decoders():
+    return [wire.decode_reference] + ([lambda b, bounds: kernels.wire.decode(b, bounds.packed)]
+                                       if kernels.wire is not None else [])
+
+
+def test_every_field_of_a_message_is_read_where_the_declaration_puts_it():
+    """A message of distinct values, sent and decoded by both decoders: each field found, by
+    its name, at the declaration's place; and the endpoint gives the message back whole."""
+    m, s = Endpoint("master"), Endpoint("slave")
+    s.receive_datagram(m.encode_hello(0.0), 0.0)
+    m.receive_datagram(s.encode_hello(0.0), 0.0)
+    state = MasterState(1, 0.25, (0.1, 0.2, 0.3), (1.1, 1.2, 1.3), (2.1, 2.2, 2.3), (3.1, 3.2, 3.3), (4.1, 4.2, 4.3))
+    errors = SlaveErrors(1, 0.25, 1, (0.01, 0.02, 0.03), (0.11, 0.12, 0.13), (0.21, 0.22, 0.23), 2,
+                         (5.1, 5.2, 5.3), (6.1, 6.2, 6.3))
+    for msg, decl, data, at in ((state, datagram.STATE, m.encode_state(state, 0.25), s),
+                                (errors, datagram.ERRORS, s.encode_errors(errors, 0.25), m)):
+        assert type(msg).FIELDS == decl.message_fields
+        for decode in _decoders():
+            d = decode(data[:-wire.CRC_LEN], BOUNDS)
+            assert d[decl.at("type")] == decl.code and d[decl.at("scheme")] == 0
+            for name in decl.message_fields:
+                value = getattr(msg, name)
+                i = decl.at(name)
+                assert (d[i:i + 3] if isinstance(value, tuple) else d[i]) == value, name
+        got = [e for e in at.receive_datagram(data, 0.25) if isinstance(e, (StateReceived, ErrorsReceived))]
+        assert got[0].msg == msg
+
+
+def test_each_declared_bound_refuses_its_field_with_its_reason_in_both_decoders():
+    """For every checked field of the declaration, a datagram whose field alone is out of its
+    bound is refused as implausible_<reason>, by the reference and the C decoder alike."""
+    for decl in (datagram.STATE, datagram.ERRORS):
+        base = [wire.VERSION, decl.code, 5, 0, 1, 0.5, 1 if decl is datagram.ERRORS else 0]
+        base += [0 if f.kind == datagram.INT else 0.01 for f in decl.payload for _ in range(f.count)]
+        assert wire.decode_reference(plain(tuple(base[1:])), BOUNDS)[0] == decl.code  # believable as it is
+        for i, f in datagram.checked(decl):
+            fields = list(base)
+            hi = next(r[3] for r in BOUNDS._checks[decl.code] if r[0] == i)
+            fields[i + 1] = (63 if f.check == "scheme" else 4) if f.kind == datagram.INT else hi + 1.0
+            body = plain(tuple(fields[1:]))
+            for decode in _decoders():
+                assert decode(body, BOUNDS) == "implausible_" + f.reason, (decl.name, f.name)
+
+
+@pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here")
+def test_the_compiled_decoder_reads_the_layout_it_is_handed_and_refuses_a_table_that_is_none():
+    """Its kinds come from the table: with STATE's scheme declared a float, a real STATE (an
+    int there) is refused as payload; the package's own table again, it is accepted."""
+    import dataclasses
+    body = STATES[0][:-wire.CRC_LEN]
+    scheme_as_float = tuple(dataclasses.replace(f, kind=datagram.F64) if f.name == "scheme" else f
+                            for f in datagram.STATE.payload)
+    other = dict(datagram.MESSAGES)
+    other[datagram.STATE.code] = dataclasses.replace(datagram.STATE, payload=scheme_as_float)
+    try:
+        kernels.wire.configure(datagram.table(other), datagram.REASONS)
+        assert kernels.wire.decode(body, None) == "payload"
+    finally:
+        kernels.wire.configure(datagram.table(), datagram.REASONS)
+    assert kernels.wire.decode(body, BOUNDS.packed) == wire.decode_reference(body, BOUNDS)
+    for bad in (b"", datagram.table()[:-1], datagram.table() + b"\0\0"):
+        with pytest.raises(ValueError):
+            kernels.wire.configure(bad, datagram.REASONS)
+    with pytest.raises(TypeError):
+        kernels.wire.decode(body, b"\0" * 16)  # bounds not of the table's checked elements
+
+
+def test_docs_protocol_describes_the_declared_layout():
+    """docs/protocol.md's header table names the declaration's header fields at their places,
+    and its payloads' array lengths are the declaration's."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parent.parent / "docs" / "protocol.md").read_text()
+    rows = re.findall(r"^\| (\d+) \| (\w+) \|", text, re.M)
+    assert [(int(i), name) for i, name in rows] == list(enumerate(f.name for f in datagram.HEADER))
+    lengths = [int(n) for n in re.findall(r"Array length (\d+)", text)]
+    assert lengths == [datagram.STATE.length, datagram.ERRORS.length, datagram.HELLO.length]
+    assert datagram.BYE.length == datagram.HELLO.length

@@ -3,7 +3,6 @@ decides), it gives up only on what it may: a body outside the plain grammar it r
 a datagram a peer's encoder writes.  (tests/test_wire.py holds the two equal where the C
 decoder answers; this holds what it hands over.)"""
 
-import msgpack
 import pytest
 from hypothesis import given, settings, strategies as st
 
@@ -12,7 +11,7 @@ from common.core.messages import MasterState, SlaveErrors
 from common.core.plausibility import Bounds
 from common.core.protocol import Endpoint
 from common.model import kernels
-from test_wire import mutate, ops  # the same mutations as the C decoder's other fuzz tests
+from test_wire import mutate, ops, outside_plain_grammar, plain  # the same mutations and grammar as test_wire
 
 pytestmark = pytest.mark.skipif(kernels.wire is None, reason="the compiled decoder was not built here (no C "
                                                                 "compiler at install) or TELEOP_PURE_PYTHON is set")
@@ -31,10 +30,6 @@ def _datagrams():
 
 DATAGRAMS = _datagrams()
 BOUNDS = Bounds()
-def _plain(fields: tuple) -> bytes:
-    """The body an encoder of this package writes for these fields (floats as float64, ints
-    in their shortest form): the grammar the C decoder reads."""
-    return msgpack.Packer(use_bin_type=True, use_single_float=False).pack([wire.VERSION, *fields])
 
 
 def test_the_c_decoder_reads_every_datagram_the_encoders_write():
@@ -43,7 +38,7 @@ def test_the_c_decoder_reads_every_datagram_the_encoders_write():
         for bounds in (None, BOUNDS):
             fast = kernels.wire.decode(body, bounds.packed if bounds else None)
             assert fast is not None and fast == wire.decode_reference(body, bounds)
-            assert _plain(fast) == body
+            assert plain(fast) == body
 
 
 @settings(max_examples=3000, deadline=None)
@@ -56,6 +51,6 @@ def test_where_the_c_decoder_gives_up_the_body_is_outside_its_plain_grammar(data
         if fast is None:
             # the reference decides: a refusal it names, or fields the C decoder could not
             # have read because the body spells them in another msgpack form
-            assert isinstance(ref, str) or _plain(ref) != body, (body.hex(), ref)
+            assert outside_plain_grammar(body) and (isinstance(ref, str) or plain(ref) != body), (body.hex(), ref)
         else:
             assert fast == ref

@@ -136,13 +136,13 @@ def checked(m: Message) -> tuple[tuple[int, Field], ...]:
     return tuple(out)
 
 
-def table() -> bytes:
+def table(messages: dict[int, Message] = MESSAGES) -> bytes:
     """The layout for the compiled decoder: a header of [version, header length, number of
     types], then per type [code, length, data] and one [kind, lo, reason] per element (reason
     0: unchecked, else 1 + its index in ``REASONS``).  The bounds of its checked elements,
     in this order, are ``plausibility.Bounds.packed``."""
-    out = bytearray(struct.pack("<3H", VERSION, HEADER_LEN, len(MESSAGES)))
-    for code, m in MESSAGES.items():
+    out = bytearray(struct.pack("<3H", VERSION, HEADER_LEN, len(messages)))
+    for code, m in messages.items():
         out += struct.pack("<3H", code, m.length, int(m.data))
         for f in m.elements:
             out += struct.pack("<3H", KIND_CODES[f.kind], f.lo,

@@ -45,23 +45,23 @@ class Bounds:
         hi = tuple(b + m for b in lim.upper)
         span = tuple(h - lo_ for lo_, h in zip(lo, hi))  # an error e = q_m - q_s spans the widened range
         v, a = self.max_speed, self.max_accel
-        # per bound: a float's (lo, hi) per element, or an int's allowed values
-        values: dict[str, tuple] = {
+        # per bound of a float field: (lo, hi) per element; of an int field: its allowed values
+        ranges: dict[str, tuple[tuple[float, float], ...]] = {
             "joint_range": tuple(zip(lo, hi)),
             "speed": ((-v, v),) * 3, "accel": ((-a, a),) * 3,
             "error_span": tuple((-s, s) for s in span),
             # the errors' derivatives are differences of two believable values
             "error_speed": ((-2.0 * v, 2.0 * v),) * 3, "error_accel": ((-2.0 * a, 2.0 * a),) * 3,
-            "energy": ((0.0, MAX_ENERGY),) * 3, "wave": ((-self.max_wave, self.max_wave),) * 3,
-            "status": frozenset(STATUSES), "scheme": frozenset(self.codes)}
+            "energy": ((0.0, MAX_ENERGY),) * 3, "wave": ((-self.max_wave, self.max_wave),) * 3}
+        sets: dict[str, frozenset[int]] = {"status": frozenset(STATUSES), "scheme": frozenset(self.codes)}
         checks: dict[int, tuple] = {}
         packed = []
         for code, msg in datagram.MESSAGES.items():
             rows = []
             for at, f in datagram.checked(msg):
                 j = at - msg.at(f.name)  # which element of the field
-                allowed = values[f.check] if f.kind == datagram.INT else None
-                lo_hi = (0.0, 0.0) if allowed is not None else values[f.check][j]
+                allowed = sets[f.check] if f.kind == datagram.INT else None
+                lo_hi = (0.0, 0.0) if allowed is not None else ranges[f.check][j]
                 rows.append((at, "implausible_" + f.reason, lo_hi[0], lo_hi[1], allowed))
                 if allowed is not None:
                     if not all(0 <= c < 64 for c in allowed):
