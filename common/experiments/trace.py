@@ -40,7 +40,11 @@ def joint_cols(prefix: str) -> slice:
 
 
 CSV_HEADER = (",".join(TRACE_COLUMNS) + "\n").encode()  # trace.csv's first line
-FORMATS = ["%.6f"] + ["%.7g"] * 18 + ["%d", "%d", "%d"] + ["%.9g", "%.9g"] + ["%.7g"] * 3 + ["%.7g"] * 7 + ["%.6f"]
+# each column's format by name (the rest "%.7g"): the clocks to the microsecond, the flags and
+# the contact mask as integers, the energies (sums over a run) to nine digits
+_FORMAT_OF = {"t": "%.6f", "op_clock": "%.6f", "contact": "%d", "link_ok": "%d", "contact_mask": "%d",
+              "energy_m": "%.9g", "energy_s": "%.9g"}
+FORMATS = [_FORMAT_OF.get(name, "%.7g") for name in TRACE_COLUMNS]
 
 
 def format_rows(rows: np.ndarray, formats=FORMATS) -> bytes:

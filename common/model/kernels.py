@@ -30,7 +30,8 @@ def _load(name: str) -> ModuleType | None:
 plant: ModuleType | None = _load("_plant")
 """integrate, hand_torque, LAYOUT; None when not built or disabled."""
 wire: ModuleType | None = _load("_wire")
-"""decode (the datagram decoder of common.core.wire); None when not built or disabled."""
+"""decode, decode_sealed, encode (the datagram codec of common.core.wire), configured at that
+module's import with the layout of common.core.datagram; None when not built or disabled."""
 tracefmt: ModuleType | None = _load("_tracefmt")
 """format_rows (trace rows as CSV text, the bytes of np.savetxt); None when not built or disabled."""
 
