@@ -28,10 +28,10 @@ from typing import Final
 from . import datagram
 from .events import (LINK_TRANSITIONS, Counters, DataReceived, ErrorsReceived, Event, Link, LinkDown, LinkUp,
                      PeerBye, PeerHello, PeerSession, Rejected, StateReceived)
-from .messages import MasterState, SlaveErrors, Vec3
+from .messages import MasterState, SlaveErrors
 from .plausibility import Bounds
 from .wire import (BYE, CRC_LEN, ERRORS, FIRST_BYTES, HELLO, MAC_LEN, MAX_DATAGRAM, STATE, VERSION, crc,
-                   decode, decode_sealed, encode, version_of)
+                   decode, decode_sealed, encode, errors_of, state_of, version_of)
 
 __all__ = ["BYE", "ERRORS", "HELLO", "MAX_DATAGRAM", "STATE", "VERSION", "Endpoint", "Link", "LINK_TRANSITIONS",
            # its events (common.core.events), named here too
@@ -57,27 +57,8 @@ _SESSION: Final = datagram.HELLO.at("session")
 _ECHO: Final = datagram.HELLO.at("peer_session")
 _SEQ: Final = datagram.HELLO.at("seq")
 _T_SEND: Final = datagram.HELLO.at("t_send")
-_ANSWERS: Final = datagram.HELLO.at("answers")
-_S_Q: Final = datagram.STATE.at("q")
-_S_QD: Final = datagram.STATE.at("qd")
-_S_QDD: Final = datagram.STATE.at("qdd")
-_S_ENERGY: Final = datagram.STATE.at("energy")
-_S_WAVE: Final = datagram.STATE.at("wave")
 _S_SCHEME: Final = datagram.STATE.at("scheme")
-_E_E: Final = datagram.ERRORS.at("e")
-_E_ED: Final = datagram.ERRORS.at("ed")
-_E_EDD: Final = datagram.ERRORS.at("edd")
-_E_STATUS: Final = datagram.ERRORS.at("status")
-_E_ENERGY: Final = datagram.ERRORS.at("energy")
-_E_WAVE: Final = datagram.ERRORS.at("wave")
 _E_SCHEME: Final = datagram.ERRORS.at("scheme")
-
-
-def _vec(d: tuple, at: int) -> Vec3:
-    """The three elements of a decoded field from ``at``."""
-    return (d[at], d[at + 1], d[at + 2])
-
-
 _UP: Final = Link.UP  # read on every datagram and tick: a C static, not a lookup in the class
 
 
@@ -195,7 +176,6 @@ class Endpoint:
         echo: int = d[_ECHO]
         seq: int = d[_SEQ]
         t_send: float = d[_T_SEND]
-        answers: int = d[_ANSWERS]
         if mtype != HELLO and mtype != BYE and mtype != self.expect:
             return [self._reject("wrong_direction")]
         # fresh: it echoes our current session, drawn at random at our start, so it was made
@@ -262,13 +242,9 @@ class Endpoint:
             self._transition("valid")
             events.append(LinkUp(session))
         if mtype == STATE:
-            state = MasterState(seq, t_send, q=_vec(d, _S_Q), qd=_vec(d, _S_QD), qdd=_vec(d, _S_QDD),
-                                energy=_vec(d, _S_ENERGY), wave=_vec(d, _S_WAVE))
-            events.append(StateReceived(state, now - t_send))
+            events.append(StateReceived(state_of(d), now - t_send))
         else:
-            errors = SlaveErrors(seq, t_send, answers, e=_vec(d, _E_E), ed=_vec(d, _E_ED), edd=_vec(d, _E_EDD),
-                                 status=d[_E_STATUS], energy=_vec(d, _E_ENERGY), wave=_vec(d, _E_WAVE))
-            events.append(ErrorsReceived(errors, now - t_send))
+            events.append(ErrorsReceived(errors_of(d), now - t_send))
         return events
 
     def _hello(self, session: int, echo: int, fresh: bool, from_peer: bool, addr: object, t_send: float,

@@ -34,6 +34,7 @@ import msgpack
 
 from ..model import kernels
 from . import datagram
+from .messages import MasterState, SlaveErrors, Vec3
 
 # the layout's numbers, derived from its one declaration (common.core.datagram)
 VERSION: Final = datagram.VERSION
@@ -193,3 +194,37 @@ def decode(body: bytes, bounds=None) -> tuple | str:
         if out is not None:
             return out
     return decode_reference(body, bounds)
+
+
+# where each field of a decoded STATE and ERRORS is (decode's tuple), from the declaration
+_SEQ: Final = datagram.STATE.at("seq")
+_T_SEND: Final = datagram.STATE.at("t_send")
+_ANSWERS: Final = datagram.STATE.at("answers")
+_S_Q: Final = datagram.STATE.at("q")
+_S_QD: Final = datagram.STATE.at("qd")
+_S_QDD: Final = datagram.STATE.at("qdd")
+_S_ENERGY: Final = datagram.STATE.at("energy")
+_S_WAVE: Final = datagram.STATE.at("wave")
+_E_E: Final = datagram.ERRORS.at("e")
+_E_ED: Final = datagram.ERRORS.at("ed")
+_E_EDD: Final = datagram.ERRORS.at("edd")
+_E_STATUS: Final = datagram.ERRORS.at("status")
+_E_ENERGY: Final = datagram.ERRORS.at("energy")
+_E_WAVE: Final = datagram.ERRORS.at("wave")
+
+
+def _vec(d: tuple, at: int) -> Vec3:
+    """The three elements of a decoded field from ``at``."""
+    return (d[at], d[at + 1], d[at + 2])
+
+
+def state_of(d: tuple) -> MasterState:
+    """The message a decoded STATE carries, each field read where the declaration puts it."""
+    return MasterState(d[_SEQ], d[_T_SEND], q=_vec(d, _S_Q), qd=_vec(d, _S_QD), qdd=_vec(d, _S_QDD),
+                       energy=_vec(d, _S_ENERGY), wave=_vec(d, _S_WAVE))
+
+
+def errors_of(d: tuple) -> SlaveErrors:
+    """The message a decoded ERRORS carries."""
+    return SlaveErrors(d[_SEQ], d[_T_SEND], d[_ANSWERS], e=_vec(d, _E_E), ed=_vec(d, _E_ED), edd=_vec(d, _E_EDD),
+                       status=d[_E_STATUS], energy=_vec(d, _E_ENERGY), wave=_vec(d, _E_WAVE))

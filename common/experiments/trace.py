@@ -26,6 +26,9 @@ OPERATOR_COLUMNS = TRACE_COLUMNS[-8:]
 """What the simulated operator did, from the master's device (docs/operator.md): the hand's torque
 on the master (N*m), the interaction it feels now (N*m; it perceives it reaction_s later), its
 state (0 push, 1 hold, 2 withdrawn, 3 scripted) and where in its script it is (s)."""
+EXTRA_COLUMNS = ("qd_m1", "qd_m2", "qd_m3", "qd_s1", "qd_s2", "qd_s3", "mode_m", "mode_s", "link_s", "faults_s")
+"""A virtual run's extra rows (``RunResult.extra``, for its MCAP): the estimated velocities, the
+cores' modes, the slave's link and its faults."""
 log = logging.getLogger("teleop.trace")
 COL = {name: i for i, name in enumerate(TRACE_COLUMNS)}  # a column's index by name
 
@@ -132,7 +135,6 @@ def write_mcap(path: Path, trace: np.ndarray, extra: np.ndarray, thresholds, met
     from ..runtime.mcap_trace import McapSink
     with open(path, "wb") as f:
         sink = McapSink(f, ("master", "slave"), metadata=metadata, scene=_scene(obstacles))
-        from .virtual import EXTRA_COLUMNS
         x_col = {name: i for i, name in enumerate(EXTRA_COLUMNS)}
         qd_m, qd_s = slice(x_col["qd_m1"], x_col["qd_m3"] + 1), slice(x_col["qd_s1"], x_col["qd_s3"] + 1)
         mode_m, mode_s, link_s, faults_s = x_col["mode_m"], x_col["mode_s"], x_col["link_s"], x_col["faults_s"]

@@ -34,7 +34,7 @@ from ..settings.reader import ConfigError
 from ..settings.scenario import Scenario
 from ..settings.side import SideConfig
 from .metrics import contact_quality, scheme_metrics, summarize
-from .trace import COL, TRACE_COLUMNS, joint_cols
+from .trace import COL, EXTRA_COLUMNS, TRACE_COLUMNS, joint_cols
 
 # fixed sessions: a virtual run is reproducible to the byte, datagrams included
 MASTER_SESSION, SLAVE_SESSION = 0x6D61737465720001, 0x736C617665720001
@@ -48,7 +48,17 @@ class RunResult:
     extra: np.ndarray | None = None
 
 
-EXTRA_COLUMNS = ("qd_m1", "qd_m2", "qd_m3", "qd_s1", "qd_s2", "qd_s3", "mode_m", "mode_s", "link_s", "faults_s")
+def _check_by_name(row: np.ndarray, lock: Lockstep, i: int) -> None:
+    """The last row against the objects its tick ``i`` read, column by column by name: a value
+    appended under another column than TRACE_COLUMNS names shows here, where a length cannot."""
+    mcore, score = lock.master.mcore, lock.slave.score
+    live = {"t": i * lock.period, "energy_m": mcore.observer.total(), "energy_s": score.observer.total()}
+    for prefix, v in (("q_m", lock.mdev.true_position()), ("q_s", lock.sdev.true_position()), ("e_m", mcore.e),
+                      ("e_s", score.e), ("tau_s", lock.sdev.applied), ("tau_h", lock.mdev.applied)):
+        live.update(zip(TRACE_COLUMNS[joint_cols(prefix)], v))
+    wrong = [c for c, v in live.items() if not (row[COL[c]] == v or (v != v and row[COL[c]] != row[COL[c]]))]
+    if wrong:
+        raise AssertionError(f"the lockstep's rows do not hold {', '.join(wrong)} where TRACE_COLUMNS names them")
 
 
 def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
@@ -174,8 +184,11 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     if len(rows) != 8 * n * len(TRACE_COLUMNS) or (xrows is not None and len(xrows) != 8 * n * len(EXTRA_COLUMNS)):
         raise AssertionError(f"the lockstep's rows do not match TRACE_COLUMNS/EXTRA_COLUMNS: {len(rows)} bytes")
     rec = np.frombuffer(rows, dtype=float).reshape(-1, len(TRACE_COLUMNS))  # (rows is not changed again)
+    if n:
+        _check_by_name(rec[-1], lock, n - 1)
     summary = summarize(rec[:, COL["t"]], rec[:, joint_cols("e_m")], rec[:, joint_cols("tau_h")],
-                        rec[:, COL["contact"]], master_cfg.thresholds.eps, back_delay_s=delay_s, startup_s=scenario.startup_s)
+                        rec[:, COL["contact"]], master_cfg.thresholds.eps, back_delay_s=delay_s,
+                        startup_s=scenario.startup_s)
     mc, sc = master.endpoint.counters, slave.endpoint.counters
     summary.update({
         "scenario": scenario.name, "mode": "virtual", "delay_ms_each_way": delay_s * 1000.0,
