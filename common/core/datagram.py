@@ -143,6 +143,8 @@ def table(messages: dict[int, Message] = MESSAGES) -> bytes:
     in this order, are ``plausibility.Bounds.packed``."""
     out = bytearray(struct.pack("<3H", VERSION, HEADER_LEN, len(messages)))
     for code, m in messages.items():
+        if any(f.kind == U63 for f in m.payload):
+            raise ValueError(f"{m.name}: a payload field is a float64 or an int (U63 is the header's)")
         out += struct.pack("<3H", code, m.length, int(m.data))
         for f in m.elements:
             out += struct.pack("<3H", KIND_CODES[f.kind], f.lo,

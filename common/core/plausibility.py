@@ -1,5 +1,5 @@
 """What a message may say and still be believed: the bounds a decoded STATE or ERRORS must
-satisfy before anything uses it (docs/protocol.md, receive check 6).
+satisfy before anything uses it (docs/protocol.md, receive check 5).
 
 An integrity check catches a corrupted datagram; these bounds catch a finite but absurd
 value that a peer (buggy, hostile, or a relay that rewrites and re-checksums) sends, before
