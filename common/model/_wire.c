@@ -10,7 +10,8 @@
  * layout that common/core/datagram.py declares (datagram.table(): per message type, each
  * element's kind, least value and plausibility reason), once, at wire.py's import; the
  * bounds' values come with each call (plausibility.Bounds.packed, in the table's order).
- * What stays here is msgpack's grammar and the order of the checks.
+ * What stays here is msgpack's grammar, the order of the checks, and the framing every
+ * version keeps: the version first, the type second (an old peer's datagram is named by it).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
