@@ -36,13 +36,11 @@ import itertools
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-import yaml
 
-from ..settings.reader import EXIT_CONFIG, ConfigError, load_yaml, output_dir
+from ..settings.reader import EXIT_CONFIG, ConfigError, find, load_yaml, output_dir
 from ..runtime.interrupts import Interrupted, catch_signals, ignore_signals
 from .sweep_backends import GridError, run_dask, run_local
 from .sweep_report import ResultsLog, heatmaps, read_done, write_report, write_results
@@ -69,7 +67,7 @@ def read_grid(path: str) -> dict:
         if key not in data:
             raise ConfigError(path, key, "missing")
     base = data["base"]
-    if not isinstance(base, str) or not Path(base).is_file():
+    if not isinstance(base, str) or not find(base).is_file():
         raise ConfigError(path, "base", f"must be a scenario file, got {base!r}")
     dur = data.get("duration_s")
     if dur is not None and (isinstance(dur, bool) or not isinstance(dur, (int, float)) or not 0 < dur <= 3600):
@@ -88,7 +86,7 @@ def read_grid(path: str) -> dict:
                               + ", ".join(RUN_KEYS))
     for side in ("master_config", "slave_config"):
         p = data.get(side, f"config/{side.split('_')[0]}.yaml")
-        if not Path(p).is_file():
+        if not find(p).is_file():
             raise ConfigError(path, side, f"{p} is not a file")
     return {"base": base, "duration_s": dur, "grid": grid, "path": path,
             "master_config": data.get("master_config", "config/master.yaml"),
@@ -116,7 +114,7 @@ def prepare(grid: dict) -> dict:
     """What every point needs, as data (a remote worker has no access to these files)."""
     return {"scenario": load_yaml(grid["base"]) or {}, "master": load_yaml(grid["master_config"]) or {},
             "slave": load_yaml(grid["slave_config"]) or {}, "duration_s": grid["duration_s"],
-            "base": grid["base"]}
+            "base": grid["base"], "master_config": grid["master_config"], "slave_config": grid["slave_config"]}
 
 
 def run_point(shared: dict, point: dict) -> dict:
@@ -139,7 +137,7 @@ def run_summary(shared: dict, point: dict) -> dict:
     """The point's virtual run and its summary (``run_virtual``'s); raises on a bad point.
     ``teleop-study --schemes`` runs its points through this too (one runner, one seed
     policy: the point's ``seed``, else ``DEFAULT_SEED``)."""
-    from ..settings import load_scenario, load_side_config
+    from ..settings import scenario_from_dict, side_config_from_dict
     from .virtual import run_virtual
     sc, cfg = copy.deepcopy(shared["scenario"]), {r: copy.deepcopy(shared[r]) for r in ("master", "slave")}
     if shared["duration_s"] is not None:
@@ -158,22 +156,13 @@ def run_summary(shared: dict, point: dict) -> dict:
                 _set(cfg[r], key, value)
         else:
             _set(sc, key, value)
-    with tempfile.TemporaryDirectory(prefix="teleop-sweep-") as tmp:
-        paths = {}
-        for name, tree in (("scenario", sc), ("master", cfg["master"]), ("slave", cfg["slave"])):
-            paths[name] = os.path.join(tmp, f"{name}.yaml")
-            with open(paths[name], "w") as f:
-                yaml.safe_dump(tree, f)
-        try:
-            scenario = load_scenario(paths["scenario"])
-            m = load_side_config(paths["master"], "master")
-            s = load_side_config(paths["slave"], "slave")
-        except ConfigError as exc:  # name the point's file as the user knows it, not the temporary one
-            where = {paths["scenario"]: shared["base"], paths["master"]: "master config",
-                     paths["slave"]: "slave config"}.get(exc.path, exc.path)
-            raise ConfigError(where, exc.field, exc.message) from None
-        res = run_virtual(scenario, m, s, jitter_ms=float(run_args.get("jitter_ms", 0.0)),
-                          loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", DEFAULT_SEED)))
+    # the point's settings straight from the mappings (no file in between); an error names the
+    # base scenario file or the side's config, as the user knows them
+    scenario = scenario_from_dict(sc, source=shared["base"])
+    m = side_config_from_dict(cfg["master"], "master", source=shared.get("master_config", "master config"))
+    s = side_config_from_dict(cfg["slave"], "slave", source=shared.get("slave_config", "slave config"))
+    res = run_virtual(scenario, m, s, jitter_ms=float(run_args.get("jitter_ms", 0.0)),
+                      loss=float(run_args.get("loss", 0.0)), seed=int(run_args.get("seed", DEFAULT_SEED)))
     return res.summary
 
 

@@ -6,8 +6,9 @@ builds its device from them) and one entry point naming it, after python-can's b
     [project.entry-points."omni_teleop.devices"]
     simulated = "common.hal.simulated:BACKEND"
 
-Every registered backend's section of a side's YAML (``device.<name>``) is read by its own
-``read_settings`` and the choices of ``device.backend`` are the registry's names, so that a
+Every registered backend's section of a side's YAML (``device.<name>``) is converted by the
+settings into its own schema (``settings_schema``: a frozen msgspec Struct that refuses unknown
+keys, its bounds in ``Meta``; the hal's one use of the settings' library) and the choices of ``device.backend`` are the registry's names, so that a
 new backend touches no central file.  The plug-in modules stay light: the device class, and
 whatever binding it needs (libHD's, for openhaptics), is imported only when the backend is
 chosen.  This package's own backends are also known without its metadata installed (a
@@ -37,16 +38,17 @@ _FOUND: dict[str, str] = {}
 
 
 class DeviceBackend:
-    """What a backend tells the settings and the side's builder.  ``section`` below is the
-    YAML reader's section ``device.<name>`` (common.settings.reader.Section: ``number``,
-    ``vector``, ``string``, ``boolean``, ``section``, ``error``), handed in by the settings."""
+    """What a backend tells the settings and the side's builder."""
 
     name = ""
 
-    def read_settings(self, section: Any) -> Any:
-        """The backend's typed, frozen settings from its YAML section (every key checked,
-        defaults where absent); the reader refuses keys it did not ask for."""
-        raise NotImplementedError
+    settings_schema: type = type(None)
+    """The backend's settings: a ``msgspec.Struct`` (``frozen=True, forbid_unknown_fields=True``)
+    whose fields are the keys of ``device.<name>``, each with its default and bounds
+    (``Annotated[float, msgspec.Meta(gt=0, le=1.0)]``); the settings convert the section into it
+    strictly, so an unknown key, a wrong type or a value out of bounds is one line naming the
+    file and ``device.<name>.<key>``.  A check msgspec cannot state: its ``__post_init__``,
+    raising ValueError("KEY: what is wrong") (the error then names ``device.<name>.KEY``)."""
 
     roles: tuple[str, ...] = ("master", "slave")
     """The sides it can be (``browser``: a master only)."""
@@ -64,6 +66,24 @@ class DeviceBackend:
     def device_class(self) -> type[Device]:
         """The device class, imported now (``make_device``)."""
         raise NotImplementedError
+
+
+def parse_hostport(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (an IPv6 host in brackets or not) as (host, port 1..65535); ValueError if not
+    (the settings' check of an address, a backend's and the network's)."""
+    if ":" not in text:
+        raise ValueError(f"must be HOST:PORT, got {text!r}")
+    host, _, port = text.rpartition(":")
+    host = host.strip("[]")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"port must be an integer, got {port!r}") from None
+    if not 0 < p < 65536:
+        raise ValueError(f"port must be 1..65535, got {p}")
+    if not host:
+        raise ValueError("host is empty")
+    return host, p
 
 
 def registered() -> dict[str, str]:

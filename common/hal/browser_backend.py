@@ -5,37 +5,40 @@ encoders, limits and stops and the scenario's friction, as the simulated backend
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
-from .backends import DeviceBackend
+import msgspec
+
+from .backends import DeviceBackend, parse_hostport
 from .device import Device, Vec3
 
 
-@dataclass(frozen=True)
-class BrowserSettings:
-    http: tuple[str, int] = ("127.0.0.1", 18700)
-    stiffness: float = 200.0          # N/m, the hand's spring at the tip
-    damping: float = 5.0              # N*s/m
-    reach_m: float = 0.03             # the spring stretched this far at most: |F| <= stiffness * reach
-    max_speed: float = 0.5            # m/s, the goal's glide toward the pointer
-    jump_m: float = 0.25              # a pointer this far from the goal is a jump: the hand lets go
+class BrowserSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``device.browser``."""
+    http: Annotated[str, msgspec.Meta(description="HOST:PORT of the browser page and its WebSocket")] = \
+        "127.0.0.1:18700"
+    stiffness: Annotated[float, msgspec.Meta(gt=0, le=2000.0)] = 200.0   # N/m, the hand's spring at the tip
+    damping: Annotated[float, msgspec.Meta(ge=0, le=100.0)] = 5.0        # N*s/m
+    reach_m: Annotated[float, msgspec.Meta(gt=0, le=0.1)] = 0.03   # the spring stretched this far at most
+    max_speed: Annotated[float, msgspec.Meta(gt=0, le=5.0)] = 0.5  # m/s, the goal's glide toward the pointer
+    jump_m: Annotated[float, msgspec.Meta(gt=0, le=1.0)] = 0.25    # a pointer this far from the goal: a jump
+
+    def __post_init__(self) -> None:
+        try:
+            parse_hostport(self.http)
+        except ValueError as exc:
+            raise ValueError(f"http: {exc}") from None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """``http`` as (host, port)."""
+        return parse_hostport(self.http)
 
 
 class BrowserBackend(DeviceBackend):
     name = "browser"
     roles = ("master",)  # a person's hand drives it: nothing for a slave to follow
-
-    def read_settings(self, section: Any) -> BrowserSettings:
-        d = BrowserSettings()
-        out = BrowserSettings(http=section.hostport("http", f"{d.http[0]}:{d.http[1]}"),
-                              stiffness=section.number("stiffness", d.stiffness, positive=True, maximum=2000.0),
-                              damping=section.number("damping", d.damping, nonneg=True, maximum=100.0),
-                              reach_m=section.number("reach_m", d.reach_m, positive=True, maximum=0.1),
-                              max_speed=section.number("max_speed", d.max_speed, positive=True, maximum=5.0),
-                              jump_m=section.number("jump_m", d.jump_m, positive=True, maximum=1.0))
-        section.done()
-        return out
+    settings_schema = BrowserSettings
 
     def torque_limit(self, settings: BrowserSettings, devices: dict[str, Any]) -> Vec3:
         return devices["simulated"].torque_limit  # the plant's, device.simulated's

@@ -5,60 +5,64 @@ is built, so a machine without OpenHaptics reads these settings all the same."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 from .backends import MAX_TORQUE, DeviceBackend
 from .device import DEFAULT_TORQUE_LIMIT, Device
 
+TorqueLimit = Annotated[float, msgspec.Meta(gt=0, le=MAX_TORQUE)]
+Offset = Annotated[float, msgspec.Meta(le=180.0)]
 
-@dataclass(frozen=True)
-class OpenHapticsSettings:
+
+class JointMapSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``device.openhaptics.joint_map``: libHD's joint angles a -> the model's q = sign * a + offset."""
+    sign: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    offset_deg: tuple[Offset, Offset, Offset] = (0.0, 0.0, 0.0)
+    elbow: Literal["absolute", "relative"] = "absolute"   # absolute (as libHD reports it) | relative
+
+    def __post_init__(self) -> None:
+        for i, v in enumerate(self.sign):
+            if v not in (1.0, -1.0):
+                raise ValueError(f"sign[{i}]: must be 1 or -1, got {v:g}")
+
+
+class OpenHapticsSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``device.openhaptics``."""
     library: str | None = None        # path to libHD.so; else $TELEOP_LIBHD, else the loader's search
     device_name: str | None = None    # None: HD_DEFAULT_DEVICE
-    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
-    joint_sign: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    joint_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)   # rad
-    elbow: str = "absolute"           # absolute (as libHD reports it) | relative
-    watchdog_ms: float = 20.0         # the servo ramps the torque to zero when not refreshed this long
-    ramp_ms: float = 20.0
-    recover_ms: float = 100.0         # torque back from zero over this after a device error
-    calibration_timeout_s: float = 30.0
-    servo_rt_priority: int = 60       # SCHED_FIFO for libHD's servo thread where it runs at ordinary priority
-    clutch_button: int = 1            # the master's clutch: HD_DEVICE_BUTTON_n of HD_CURRENT_BUTTONS (0: none)
+    torque_limit: tuple[TorqueLimit, TorqueLimit, TorqueLimit] = DEFAULT_TORQUE_LIMIT
+    joint_map: JointMapSettings = msgspec.field(default_factory=JointMapSettings)
+    # the servo ramps the torque to zero when not refreshed this long
+    watchdog_ms: Annotated[float, msgspec.Meta(gt=0, le=200.0)] = 20.0
+    ramp_ms: Annotated[float, msgspec.Meta(ge=0, le=1000.0)] = 20.0
+    # torque back from zero over this after a device error
+    recover_ms: Annotated[float, msgspec.Meta(ge=0, le=5000.0)] = 100.0
+    calibration_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600.0)] = 30.0
+    # SCHED_FIFO for libHD's servo thread where it runs at ordinary priority
+    servo_rt_priority: Annotated[int, msgspec.Meta(ge=0, le=99)] = 60
+    # the master's clutch: HD_DEVICE_BUTTON_n of HD_CURRENT_BUTTONS (0: none)
+    clutch_button: Annotated[int, msgspec.Meta(ge=0, le=4)] = 1
+
+    @property
+    def joint_sign(self) -> tuple[float, float, float]:
+        return self.joint_map.sign
+
+    @property
+    def joint_offset(self) -> tuple[float, float, float]:
+        """rad (the YAML's degrees)."""
+        o = self.joint_map.offset_deg
+        return (math.radians(o[0]), math.radians(o[1]), math.radians(o[2]))
+
+    @property
+    def elbow(self) -> str:
+        return self.joint_map.elbow
 
 
 class OpenHapticsBackend(DeviceBackend):
     name = "openhaptics"
-
-    def read_settings(self, section: Any) -> OpenHapticsSettings:
-        oh = section
-        jm = oh.section("joint_map")
-        sign = jm.vector("sign", default=[1, 1, 1])
-        for i, v in enumerate(sign):
-            if v not in (1.0, -1.0):
-                raise jm.error(f"sign[{i}]", f"must be 1 or -1, got {v:g}")
-        offset = jm.vector("offset_deg", default=[0, 0, 0], maximum=180.0)
-        elbow = jm.string("elbow", "absolute", choices=("absolute", "relative"))
-        jm.done()
-        d = OpenHapticsSettings()  # its defaults
-        out = OpenHapticsSettings(
-            library=oh.string("library", None),
-            device_name=oh.string("device_name", None),
-            torque_limit=oh.vector("torque_limit", default=list(d.torque_limit), positive=True, maximum=MAX_TORQUE),
-            joint_sign=sign, joint_offset=(math.radians(offset[0]), math.radians(offset[1]), math.radians(offset[2])),
-            elbow=elbow,
-            watchdog_ms=oh.number("watchdog_ms", d.watchdog_ms, positive=True, maximum=200.0),
-            ramp_ms=oh.number("ramp_ms", d.ramp_ms, nonneg=True, maximum=1000.0),
-            recover_ms=oh.number("recover_ms", d.recover_ms, nonneg=True, maximum=5000.0),
-            calibration_timeout_s=oh.number("calibration_timeout_s", d.calibration_timeout_s, positive=True,
-                                            maximum=3600.0),
-            servo_rt_priority=int(oh.number("servo_rt_priority", d.servo_rt_priority, nonneg=True, maximum=99,
-                                            integer=True)),
-            clutch_button=int(oh.number("clutch_button", d.clutch_button, nonneg=True, maximum=4, integer=True)),
-        )
-        oh.done()
-        return out
+    settings_schema = OpenHapticsSettings
 
     def build(self, settings: OpenHapticsSettings, side: Any, scenario: Any, t0: float) -> Device:
         from .openhaptics import JointMap, OpenHapticsOmni

@@ -4,35 +4,27 @@ master, the obstacles on the slave).  The simulator's modules are imported when 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
+
+import msgspec
 
 from .backends import MAX_TORQUE, DeviceBackend
 from .device import DEFAULT_ENCODER_QUANTUM, DEFAULT_TORQUE_LIMIT, Device
 
+TorqueLimit = Annotated[float, msgspec.Meta(gt=0, le=MAX_TORQUE)]
 
-@dataclass(frozen=True)
-class SimDeviceSettings:
-    substeps: int = 2
-    encoder_quantum: float = DEFAULT_ENCODER_QUANTUM
-    torque_limit: tuple[float, float, float] = DEFAULT_TORQUE_LIMIT
-    restitution: float = 0.0
+
+class SimDeviceSettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """``device.simulated``."""
+    substeps: Annotated[int, msgspec.Meta(gt=0, le=64)] = 2
+    encoder_quantum: Annotated[float, msgspec.Meta(ge=0, le=0.01)] = DEFAULT_ENCODER_QUANTUM
+    torque_limit: tuple[TorqueLimit, TorqueLimit, TorqueLimit] = DEFAULT_TORQUE_LIMIT
+    restitution: Annotated[float, msgspec.Meta(ge=0, le=1.0)] = 0.0
 
 
 class SimulatedBackend(DeviceBackend):
     name = "simulated"
-
-    def read_settings(self, section: Any) -> SimDeviceSettings:
-        d = SimDeviceSettings()
-        out = SimDeviceSettings(
-            substeps=int(section.number("substeps", d.substeps, positive=True, integer=True, maximum=64)),
-            encoder_quantum=section.number("encoder_quantum", d.encoder_quantum, nonneg=True, maximum=0.01),
-            torque_limit=section.vector("torque_limit", default=list(d.torque_limit), positive=True,
-                                        maximum=MAX_TORQUE),
-            restitution=section.number("restitution", d.restitution, nonneg=True, maximum=1.0),
-        )
-        section.done()
-        return out
+    settings_schema = SimDeviceSettings
 
     def build(self, settings: SimDeviceSettings, side: Any, scenario: Any, t0: float) -> Device:
         from .sim.environment import Obstacles, Operator

@@ -14,11 +14,14 @@ import stat
 import tempfile
 from dataclasses import dataclass
 
-from .network import NetSettings, is_loopback, read_net
-from .reader import ConfigError, Section
-from .scenario import Scenario, load_scenario
 from ..core.schemes import scheme_names
-from .side import SideConfig, load_side_config
+from ..hal.backends import parse_hostport
+from ..hal.browser_backend import BrowserSettings
+from .network import NETWORKS, NetSettings, is_loopback, read_net
+from .reader import ConfigError
+from .scenario import Scenario, load_scenario
+from .schema import default_of, description, help_default
+from .side import DeviceChoice, MasterControl, MasterFile, SideConfig, load_side_config
 
 
 class StartError(Exception):
@@ -48,39 +51,48 @@ class RunOptions:
 
 
 def build_parser(role: str) -> argparse.ArgumentParser:
+    """The daemon's flags; a flag that stands for a configuration key says the schema's
+    description and default (``common.settings.schema.help_default``)."""
+    net = NETWORKS[role]
     p = argparse.ArgumentParser(prog=f"teleop-{role}", description=f"The {role} daemon of the bilateral teleoperation stack.")
-    p.add_argument("--config", default=f"config/{role}.yaml", help=f"YAML config (default config/{role}.yaml)")
+    p.add_argument("--config", default=f"config/{role}.yaml",
+                   help=f"YAML config (default config/{role}.yaml: the working directory's, else the shipped one)")
     p.add_argument("--scenario", help="scenario YAML: the simulated " + ("operator" if role == "master" else "obstacles"))
-    p.add_argument("--listen", help="HOST:PORT to bind (default from config, 127.0.0.1)")
-    p.add_argument("--peer", help="HOST:PORT of the other daemon")
-    p.add_argument("--rate-hz", type=float, help="control rate, Hz (default 1600)")
-    p.add_argument("--delay-ms", type=float, help="injected delay on what this side sends, ms (0-5000)")
-    p.add_argument("--jitter-ms", type=float, help="extra uniform delay 0..J ms per datagram")
-    p.add_argument("--loss", type=float, help="probability of dropping a datagram this side sends")
-    p.add_argument("--seed", type=int, help="seed of the jitter and loss draws")
-    p.add_argument("--duplicate", type=float, help="probability of sending a datagram twice")
-    p.add_argument("--reorder", action="store_true", default=None, help="let jitter reorder datagrams")
-    p.add_argument("--burst-loss", help="ENTER:EXIT Gilbert burst loss: per-datagram probability of entering / leaving a burst")
+    p.add_argument("--listen", help=help_default(net, "listen", description(net, "listen") + ", over network.listen"))
+    p.add_argument("--peer", help=help_default(net, "peer", description(net, "peer") + ", over network.peer"))
+    p.add_argument("--rate-hz", type=float, help=help_default(MasterFile, "rate_hz"))
+    p.add_argument("--delay-ms", type=float, help=help_default(net, "delay_ms"))
+    p.add_argument("--jitter-ms", type=float, help=help_default(net, "jitter_ms"))
+    p.add_argument("--loss", type=float, help=help_default(net, "loss"))
+    p.add_argument("--seed", type=int, help=help_default(net, "seed"))
+    p.add_argument("--duplicate", type=float, help=help_default(net, "duplicate"))
+    p.add_argument("--reorder", action="store_true", default=None, help=help_default(net, "reorder"))
+    p.add_argument("--burst-loss", help="ENTER:EXIT Gilbert burst loss: per-datagram probability of entering / "
+                   f"leaving a burst (default {default_of(net, 'burst_enter'):g}:{default_of(net, 'burst_exit'):g})")
     p.add_argument("--outage", action="append", help="START:DURATION s from the first datagram: send nothing (repeatable)")
-    p.add_argument("--link-timeout-ms", type=float, help="watchdog: link down after this long without a valid datagram")
-    p.add_argument("--max-age-ms", type=float, help="drop data older than this (0: no age check)")
-    p.add_argument("--key-file", help="pre-shared key, hex, in a file only its owner can read (chmod 600)")
+    p.add_argument("--link-timeout-ms", type=float, help=help_default(net, "link_timeout_ms"))
+    p.add_argument("--max-age-ms", type=float,
+                   help="drop data older than this (0: no age check; default: delay + jitter + 50 ms)")
+    p.add_argument("--key-file", help=description(net, "key_file"))
     p.add_argument("--cpu", type=int, help="pin this daemon to one CPU (e.g. master 0, slave 1)")
-    p.add_argument("--rt-priority", type=int,
-                   help="SCHED_FIFO priority 1-99 of the control loop where allowed (default 50); 0: ordinary scheduling")
-    p.add_argument("--insecure", action="store_true", default=None,
-                   help="allow a non-loopback address without a key (datagrams unauthenticated)")
-    p.add_argument("--scheme", choices=scheme_names(),
-                   help="bilateral scheme, over control.scheme: paper | tdpa | wave (both sides must agree)")
+    p.add_argument("--rt-priority", type=int, help=help_default(net, "rt_priority"))
+    p.add_argument("--insecure", action="store_true", default=None, help=description(net, "insecure"))
+    p.add_argument("--scheme", choices=scheme_names(), help=help_default(
+        MasterControl, "scheme", f"bilateral scheme, over control.scheme: {' | '.join(scheme_names())} "
+        "(both sides must agree)"))
     if role == "master":
-        p.add_argument("--backend", choices=("simulated", "openhaptics", "browser"),
-                       help="master device backend, over device.backend (default: browser with --http, else the config's)")
+        # the registry's backends (common.hal.backends; checked by the settings, which name the flag)
+        p.add_argument("--backend", help="master device backend, over device.backend (default: browser with --http, "
+                       "else the config's, whose default is " + str(default_of(DeviceChoice, "backend")) + ")")
         p.add_argument("--http", metavar="HOST:PORT",
                        help="serve the browser page and its WebSocket here (default device.browser.http, "
-                            "127.0.0.1:18700, with the browser backend); chooses the browser backend unless --backend says another")
+                            f"{default_of(BrowserSettings, 'http')}, with the browser backend); chooses the browser "
+                            "backend unless --backend says another")
         p.add_argument("--http-insecure", action="store_true",
                        help="allow --http on a non-loopback address without the pair's key (pages unauthenticated)")
-        p.add_argument("--feedback-gain", type=float, help="feedback gain (force scaling) 0..1, over control.feedback_gain")
+        p.add_argument("--feedback-gain", type=float,
+                       help=help_default(MasterControl, "feedback_gain",
+                                         description(MasterControl, "feedback_gain") + ", over control.feedback_gain"))
     p.add_argument("--duration", type=float, help="stop cleanly after S seconds")
     p.add_argument("--record", help="per-tick trace: CSV, or MCAP with ROS 2 messages when PATH ends in .mcap")
     p.add_argument("--summary-json", help="summary written at exit")
@@ -100,7 +112,7 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
     """The side's settings: its config file with the flags laid over it, and its scenario."""
     http_flag = getattr(args, "http", None)
     backend = getattr(args, "backend", None) or ("browser" if http_flag is not None else None)
-    cfg = load_side_config(args.config, role, extra_sections=("network",), rate_hz=args.rate_hz,
+    cfg = load_side_config(args.config, role, rate_hz=args.rate_hz,
                            scheme=args.scheme, backend=backend, feedback_gain=getattr(args, "feedback_gain", None))
     overlay = {key: getattr(args, dest) for dest, key in FLAG_KEYS.items()}
     names = {key: _flag(dest) for dest, key in FLAG_KEYS.items()}
@@ -111,8 +123,7 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
             raise ConfigError("command line", "--burst-loss", f"must be ENTER:EXIT, got {args.burst_loss!r}") from None
         overlay["burst_enter"], overlay["burst_exit"] = a, b
         names["burst_enter"] = names["burst_exit"] = "--burst-loss"
-    raw = cfg.extra["network"]
-    net = read_net(Section(raw.data, raw.path, raw.prefix, overlay=overlay, overlay_names=names), role, cfg.path)
+    net = read_net(cfg.extra["network"], role, cfg.path, overlay, names)
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigError("command line", "--duration", f"must be positive, got {args.duration}")
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -127,11 +138,12 @@ def load(args: argparse.Namespace, role: str) -> tuple[SideConfig, NetSettings, 
         raise ConfigError("command line", "--foxglove-port", f"must be 1..65535, got {args.foxglove_port}")
     http = None
     if http_flag is not None:
-        from .network import _hostport
-        http = _hostport(Section({}, "command line", overlay={"http": http_flag}, overlay_names={"http": "--http"}),
-                         "http", "")
+        try:
+            http = parse_hostport(http_flag)
+        except ValueError as exc:
+            raise ConfigError("command line", "--http", str(exc)) from None
     elif cfg.backend == "browser":
-        http = cfg.device.http  # device.browser.http
+        http = cfg.device.address  # device.browser.http
     if http is not None and not is_loopback(http[0]) and net.key_file is None and not args.http_insecure:
         raise StartError(f"refusing to serve the browser page on {http[0]} without the pair's key: give --key-file "
                          "(or network.key_file; the page then needs the token the log prints), or --http-insecure")

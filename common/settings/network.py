@@ -9,33 +9,87 @@ line by ``delay_line()`` and into the summary by ``as_dict()``.
 from __future__ import annotations
 
 import ipaddress
-import math
 import os
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from msgspec import Meta
 
 from ..core.delay import DelayLine
-from .reader import ConfigError, Section
+from ..hal.backends import parse_hostport
+from .reader import ConfigError
 from .scenario import MAX_DELAY_MS
+from .schema import Origin, Schema, convert, default_of, overlay
 
-DEFAULT_PORTS = {"master": 47001, "slave": 47002}
+Probability = Annotated[float, Meta(ge=0, le=0.99)]
+Millis = Annotated[float, Meta(gt=0, le=10000.0)]
+Seconds = Annotated[float, Meta(ge=0)]
+
+
+class Network(Schema, kw_only=True):
+    """``network`` of a side's file; the flags of ``common.settings.cli.FLAG_KEYS`` are laid over it."""
+    listen: Annotated[str, Meta(description="HOST:PORT to bind")]
+    peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")]
+    delay_ms: Annotated[float, Meta(ge=0, le=MAX_DELAY_MS,
+                                    description="injected delay on what this side sends, ms (0-5000)")] = 0.0
+    jitter_ms: Annotated[float, Meta(ge=0, le=MAX_DELAY_MS,
+                                     description="extra uniform delay 0..J ms per datagram")] = 0.0
+    loss: Annotated[float, Meta(ge=0, le=0.99, description="probability of dropping a datagram this side sends")] = 0.0
+    seed: Annotated[int, Meta(description="seed of the jitter and loss draws")] = 0
+    duplicate: Annotated[float, Meta(ge=0, le=0.99, description="probability of sending a datagram twice")] = 0.0
+    reorder: Annotated[bool, Meta(description="let jitter reorder datagrams")] = False
+    burst_enter: Probability = 0.0
+    burst_exit: Annotated[float, Meta(gt=0, le=1.0)] = 1.0
+    # [start_s, duration_s], or START:DURATION (the --outage flag's form)
+    outages: tuple[tuple[Seconds, Seconds] | str, ...] = ()
+    link_timeout_ms: Annotated[float, Meta(gt=0, le=10000.0, description="watchdog: link down after this long "
+                                           "without a valid datagram, ms")] = 25.0
+    hello_interval_ms: Millis = 100.0
+    timer: Literal["timerfd", "sleep"] = "timerfd"
+    key_file: Annotated[str | None, Meta(description="pre-shared key, hex, in a file only its owner can read "
+                                         "(chmod 600)")] = None
+    # None: own delay + jitter + 50 ms (symmetric injection assumed); 0: no age check
+    max_age_ms: Annotated[float, Meta(ge=0, le=60000.0)] | None = None
+    insecure: Annotated[bool, Meta(description="allow a non-loopback address without a key "
+                                   "(datagrams unauthenticated)")] = False
+    pm_qos: bool = True
+    cpu: Annotated[int, Meta(ge=0, le=4095)] | None = None
+    # SCHED_FIFO priority of the loop where allowed; 0: ordinary scheduling
+    rt_priority: Annotated[int, Meta(ge=0, le=99, description="SCHED_FIFO priority 1-99 of the control loop "
+                                     "where allowed; 0: ordinary scheduling")] = 50
+    # where in the period grid of CLOCK_MONOTONIC the ticks fall, 0..1
+    tick_phase: Annotated[float, Meta(ge=0, le=0.999)] = 0.0
+
+
+class MasterNetwork(Network, kw_only=True):
+    listen: Annotated[str, Meta(description="HOST:PORT to bind")] = "127.0.0.1:47001"
+    peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")] = "127.0.0.1:47002"
+
+
 # On one host the two loops tick half a period apart: neither ever waits for the other's
 # tick, each peer's datagram is handled between our ticks, and a state the master sends
 # is used by the slave half a period later (its errors reach the master a period after).
-DEFAULT_PHASE = {"master": 0.0, "slave": 0.5}
+class SlaveNetwork(Network, kw_only=True):
+    listen: Annotated[str, Meta(description="HOST:PORT to bind")] = "127.0.0.1:47002"
+    peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")] = "127.0.0.1:47001"
+    tick_phase: Annotated[float, Meta(ge=0, le=0.999)] = 0.5
+
+
+NETWORKS: dict[str, type[Network]] = {"master": MasterNetwork, "slave": SlaveNetwork}
 
 
 @dataclass(frozen=True)
 class FaultInjection:
-    delay_ms: float = 0.0
-    jitter_ms: float = 0.0
-    loss: float = 0.0
-    seed: int = 0
-    duplicate: float = 0.0
-    reorder: bool = False
-    burst_enter: float = 0.0
-    burst_exit: float = 1.0
-    outages: tuple = ()
+    """What the daemon does to the datagrams it sends (the defaults: the schema's, ``Network``)."""
+    delay_ms: float = default_of(Network, "delay_ms")
+    jitter_ms: float = default_of(Network, "jitter_ms")
+    loss: float = default_of(Network, "loss")
+    seed: int = default_of(Network, "seed")
+    duplicate: float = default_of(Network, "duplicate")
+    reorder: bool = default_of(Network, "reorder")
+    burst_enter: float = default_of(Network, "burst_enter")
+    burst_exit: float = default_of(Network, "burst_exit")
+    outages: tuple[tuple[float, float], ...] = ()
 
     def delay_line(self) -> DelayLine:
         return DelayLine(self.delay_ms / 1000.0, self.jitter_ms / 1000.0, self.loss, self.seed,
@@ -49,22 +103,27 @@ class FaultInjection:
         return d
 
 
+def _d(name: str) -> Any:
+    return default_of(Network, name)
+
+
 @dataclass(frozen=True)
 class NetSettings:
+    """The network settings a daemon runs with (the defaults: the schema's, ``Network``)."""
     listen: tuple[str, int]
     peer: tuple[str, int]
     faults: FaultInjection = field(default_factory=FaultInjection)
-    link_timeout_ms: float = 25.0
-    hello_interval_ms: float = 100.0
-    timer: str = "timerfd"
-    key_file: str | None = None
+    link_timeout_ms: float = _d("link_timeout_ms")
+    hello_interval_ms: float = _d("hello_interval_ms")
+    timer: str = _d("timer")
+    key_file: str | None = _d("key_file")
     key_origin: tuple[str, str] = ("", "key_file")  # what an error about the key names: (file, field) or the flag
-    max_age_ms: float | None = None        # None: own delay + jitter + 50 ms (symmetric injection assumed)
-    insecure: bool = False
-    pm_qos: bool = True
-    cpu: int | None = None
-    rt_priority: int = 50                  # SCHED_FIFO priority of the loop where allowed; 0: ordinary scheduling
-    tick_phase: float = 0.0                # where in the period grid of CLOCK_MONOTONIC the ticks fall, 0..1
+    max_age_ms: float | None = _d("max_age_ms")
+    insecure: bool = _d("insecure")
+    pm_qos: bool = _d("pm_qos")
+    cpu: int | None = _d("cpu")
+    rt_priority: int = _d("rt_priority")
+    tick_phase: float = _d("tick_phase")
 
     @property
     def delay_ms(self) -> float:
@@ -104,59 +163,49 @@ def read_key(path: str, source: str, name: str = "key_file") -> bytes:
     return key
 
 
-def _hostport(sec: Section, key: str, default: str) -> tuple[str, int]:
-    return sec.hostport(key, default)
+def _hostport(origin: Origin, key: str, text: str) -> tuple[str, int]:
+    try:
+        return parse_hostport(text)
+    except ValueError as exc:
+        raise origin.error(key, str(exc)) from None
 
 
-def _outage(sec: Section, key: str, v: Any) -> tuple[float, float]:
-    if isinstance(v, str) and ":" in v:
+def _outage(origin: Origin, key: str, v: tuple[float, float] | str) -> tuple[float, float]:
+    if isinstance(v, str):
         a, _, b = v.partition(":")
         try:
-            v = [float(a), float(b)]
+            start, duration = float(a), float(b)
         except ValueError:
-            pass
-    if (not isinstance(v, (list, tuple)) or len(v) != 2
-            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0 for x in v)):
-        raise sec.error(key, f"must be [start_s, duration_s] or START:DURATION, got {v!r}")
+            raise origin.error(key, f"must be [start_s, duration_s] or START:DURATION, got {v!r}") from None
+        if not (start >= 0 and duration >= 0 and abs(start) < float("inf") and abs(duration) < float("inf")):
+            raise origin.error(key, f"must be [start_s, duration_s] or START:DURATION, got {v!r}")
+        return start, duration
     return float(v[0]), float(v[1])
 
 
-def read_net(sec: Section | None, role: str, path: str) -> NetSettings:
-    """The ``network`` section (``sec``, with the command line laid over it), checked."""
-    other = "slave" if role == "master" else "master"
-    if sec is None:
-        sec = Section({}, path, "network")
-    listen = _hostport(sec, "listen", f"127.0.0.1:{DEFAULT_PORTS[role]}")
-    peer = _hostport(sec, "peer", f"127.0.0.1:{DEFAULT_PORTS[other]}")
+def read_net(data: dict[str, Any] | None, role: str, path: str, flags: dict[str, Any] | None = None,
+             names: dict[str, str] | None = None) -> NetSettings:
+    """The ``network`` section (``data``, from the file ``path``), with the command line's
+    ``flags`` (keys of the section; None: not given) laid over it, checked; an error about a
+    flag's value names the flag (``names``)."""
+    file_origin = Origin(path, "network")
+    sec = convert(data or {}, NETWORKS[role], path, "network")
+    sec, flagged = overlay(sec, flags or {}, names or {})
+
+    def origin(key: str) -> Origin:
+        return flagged if flagged is not None and key in flagged.overlaid else file_origin
+
+    listen = _hostport(origin("listen"), "listen", sec.listen)
+    peer = _hostport(origin("peer"), "peer", sec.peer)
     faults = FaultInjection(
-        delay_ms=sec.number("delay_ms", 0.0, nonneg=True, maximum=MAX_DELAY_MS),
-        jitter_ms=sec.number("jitter_ms", 0.0, nonneg=True, maximum=MAX_DELAY_MS),
-        loss=sec.number("loss", 0.0, nonneg=True, maximum=0.99),
-        seed=int(sec.number("seed", 0, integer=True)),
-        duplicate=sec.number("duplicate", 0.0, nonneg=True, maximum=0.99),
-        reorder=sec.boolean("reorder", False),
-        burst_enter=sec.number("burst_enter", 0.0, nonneg=True, maximum=0.99),
-        burst_exit=sec.number("burst_exit", 1.0, positive=True, maximum=1.0),
-        outages=tuple(_outage(sec, f"outages[{i}]", o) for i, o in enumerate(sec.raw_list("outages", []))),
-    )
-    key_file = sec.string("key_file", None)
-    origin = sec.error("key_file", "")  # (--key-file on the command line, or the file's network.key_file)
-    cpu = sec.number("cpu", None, integer=True, minimum=0, maximum=4095)
-    if cpu is not None and cpu not in os.sched_getaffinity(0):
-        raise sec.error("cpu", f"CPU {cpu} is not available to this process "
-                               f"(available: {', '.join(map(str, sorted(os.sched_getaffinity(0))))})")
-    net = NetSettings(
-        listen=listen, peer=peer, faults=faults,
-        link_timeout_ms=sec.number("link_timeout_ms", 25.0, positive=True, maximum=10000.0),
-        hello_interval_ms=sec.number("hello_interval_ms", 100.0, positive=True, maximum=10000.0),
-        timer=sec.string("timer", "timerfd", choices=("timerfd", "sleep")),
-        key_file=key_file, key_origin=(origin.path, origin.field),
-        max_age_ms=sec.number("max_age_ms", None, nonneg=True, maximum=60000.0),
-        insecure=sec.boolean("insecure", False),
-        pm_qos=sec.boolean("pm_qos", True),
-        cpu=cpu,
-        rt_priority=int(sec.number("rt_priority", 50, integer=True, minimum=0, maximum=99)),
-        tick_phase=sec.number("tick_phase", DEFAULT_PHASE[role], nonneg=True, maximum=0.999),
-    )
-    sec.done()
-    return net
+        delay_ms=sec.delay_ms, jitter_ms=sec.jitter_ms, loss=sec.loss, seed=sec.seed, duplicate=sec.duplicate,
+        reorder=sec.reorder, burst_enter=sec.burst_enter, burst_exit=sec.burst_exit,
+        outages=tuple(_outage(origin("outages"), f"outages[{i}]", o) for i, o in enumerate(sec.outages)))
+    key_origin = origin("key_file").where(["key_file"])
+    if sec.cpu is not None and sec.cpu not in os.sched_getaffinity(0):
+        raise origin("cpu").error("cpu", f"CPU {sec.cpu} is not available to this process "
+                                  f"(available: {', '.join(map(str, sorted(os.sched_getaffinity(0))))})")
+    return NetSettings(listen=listen, peer=peer, faults=faults, link_timeout_ms=sec.link_timeout_ms,
+                       hello_interval_ms=sec.hello_interval_ms, timer=sec.timer, key_file=sec.key_file,
+                       key_origin=key_origin, max_age_ms=sec.max_age_ms, insecure=sec.insecure, pm_qos=sec.pm_qos,
+                       cpu=sec.cpu, rt_priority=sec.rt_priority, tick_phase=sec.tick_phase)

@@ -1,24 +1,25 @@
 """Strict YAML reading: every error names the file and the field (or the flag).
 
 A ``ConfigError`` prints as one line, ``FILE: FIELD: what is wrong``; the
-command-line programs turn it into exit code 2.  Unknown keys are errors, so a
-typo never silently falls back to a default; so are a key given twice (YAML would keep
-the last one silently), a null where a value or a section is expected (null is a value
-only where the documented default is null), a fraction where an integer is expected
-and a number too large for any field.
+command-line programs turn it into exit code 2.  This module reads the YAML (a key given
+twice is refused, YAML would keep the last one silently; so is a number too long for any
+field) and finds the shipped files; ``common.settings.schema`` checks what was read (unknown
+keys, types, bounds, nulls).
+
+The shipped configs and scenarios (``config/``) are package data: ``common/settings/config``
+is a link to the repository's ``config/`` (a wheel holds a copy), so that a console script
+finds its defaults from any directory (``find``).
 """
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import yaml
 
 EXIT_CONFIG = 2
-_REQUIRED = object()
 MAX_MAGNITUDE = 2 ** 63  # no field needs a larger number; past it a float would overflow
 
 
@@ -57,8 +58,26 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
-def load_yaml(path: str | Path) -> dict[str, Any]:
+PACKAGED = Path(__file__).resolve().parent / "config"
+"""The shipped configs and scenarios (package data; in a source tree, the repository's config/)."""
+
+
+def find(path: str | Path) -> Path:
+    """A config or scenario file: ``path`` as given, against the working directory; where no
+    such file is there, the shipped one it names (``config/master.yaml``,
+    ``config/scenarios/paper.yaml``), so that the defaults and the documented paths work from
+    any directory.  Anything else is handed back as given (to be reported as not found)."""
     p = Path(path)
+    if p.is_absolute() or p.exists():
+        return p
+    parts = p.parts
+    if parts and parts[0] == "config" and (PACKAGED.joinpath(*parts[1:])).is_file():
+        return PACKAGED.joinpath(*parts[1:])
+    return p
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    p = find(path)
     try:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -109,151 +128,3 @@ def _no_duplicate_keys(path: Path, node: yaml.Node, prefix: str) -> None:
     elif isinstance(node, yaml.SequenceNode):
         for i, v in enumerate(node.value):
             _no_duplicate_keys(path, v, f"{prefix}[{i}]")
-
-
-class Section:
-    """A mapping being read; tracks which keys were used to reject unknown ones."""
-
-    def __init__(self, data: dict[str, Any], path: str | Path, prefix: str = "",
-                 overlay: dict[str, Any] | None = None, overlay_names: dict[str, str] | None = None,
-                 overlay_path: str = "command line") -> None:
-        """``overlay``: values laid over ``data`` (the command line's flags over a YAML
-        section), checked by the same rules; an error about one names ``overlay_path``
-        and the flag from ``overlay_names`` instead of the file and the key."""
-        if not isinstance(data, dict):
-            raise ConfigError(path, prefix or "(top)", f"must be a mapping, got {type(data).__name__}")
-        self.data = data
-        self.path = path
-        self.prefix = prefix
-        self._used: set[str] = set()
-        self._overlay = {k: v for k, v in (overlay or {}).items() if v is not None}
-        self._overlay_names = overlay_names or {}
-        self._overlay_path = overlay_path
-        self._from_overlay: set[str] = set()
-
-    def field(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix else key
-
-    def error(self, key: str, message: str) -> ConfigError:
-        base = key.split("[", 1)[0]
-        if base in self._from_overlay:
-            return ConfigError(self._overlay_path, self._overlay_names.get(base, base) + key[len(base):], message)
-        return ConfigError(self.path, self.field(key), message)
-
-    def has(self, key: str) -> bool:
-        return key in self.data or key in self._overlay
-
-    def _get(self, key: str, default: Any) -> Any:
-        self._used.add(key)
-        if key in self._overlay:
-            self._from_overlay.add(key)
-            return self._overlay[key]
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise self.error(key, "missing")
-            return default
-        v = self.data[key]
-        if v is None and default is not None:
-            # null is a value only where the default is null: elsewhere it would silently
-            # mean the default, which the file's reader cannot tell from a typo
-            raise self.error(key, "must not be null (remove the line to get the default)")
-        return v
-
-    def number(self, key: str, default: Any = _REQUIRED, *, positive: bool = False,
-               nonneg: bool = False, minimum: float | None = None, maximum: float | None = None,
-               integer: bool = False) -> Any:
-        v = self._get(key, default)
-        if v is None and default is None:
-            return None  # an optional number, absent or null
-        return self._check_number(key, v, positive, nonneg, minimum, maximum, integer)
-
-    def _check_number(self, key: str, v: Any, positive: bool, nonneg: bool,
-                      minimum: float | None, maximum: float | None, integer: bool) -> Any:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.error(key, f"must be a number, got {v!r}")
-        if isinstance(v, int) and not -MAX_MAGNITUDE < v < MAX_MAGNITUDE:
-            raise self.error(key, f"too large ({v.bit_length()} bits; at most 63)")
-        if not math.isfinite(v):
-            raise self.error(key, f"must be finite, got {v!r}")
-        if integer and int(v) != v:
-            raise self.error(key, f"must be an integer, got {v!r}")
-        if positive and v <= 0:
-            raise self.error(key, f"must be positive, got {v!r}")
-        if nonneg and v < 0:
-            raise self.error(key, f"must not be negative, got {v!r}")
-        if minimum is not None and v < minimum:
-            raise self.error(key, f"must be >= {minimum}, got {v!r}")
-        if maximum is not None and v > maximum:
-            raise self.error(key, f"must be <= {maximum}, got {v!r}")
-        return int(v) if integer else float(v)
-
-    def vector(self, key: str, n: int = 3, default: Any = _REQUIRED, *, positive: bool = False,
-               nonneg: bool = False, maximum: float | None = None) -> tuple[float, ...]:
-        v = self._get(key, default)
-        if not isinstance(v, (list, tuple)) or len(v) != n:
-            raise self.error(key, f"must be a list of {n} numbers, got {v!r}")
-        out = []
-        for i, x in enumerate(v):
-            out.append(self._check_number(f"{key}[{i}]", x, positive, nonneg, None, maximum, False))
-        return tuple(out)
-
-    def string(self, key: str, default: Any = _REQUIRED, choices: Sequence[str] | None = None) -> str:
-        v = self._get(key, default)
-        if v is None:
-            return v  # an explicit null default
-        if not isinstance(v, str):
-            raise self.error(key, f"must be a string, got {v!r}")
-        if choices is not None and v not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)}; got {v!r}")
-        return v
-
-    def boolean(self, key: str, default: Any = _REQUIRED) -> bool:
-        v = self._get(key, default)
-        if not isinstance(v, bool):
-            raise self.error(key, f"must be true or false, got {v!r}")
-        return v
-
-    def hostport(self, key: str, default: str) -> tuple[str, int]:
-        """``HOST:PORT`` (an IPv6 host in brackets or not): the host and the port, 1..65535."""
-        text = self.string(key, default)
-        if ":" not in text:
-            raise self.error(key, f"must be HOST:PORT, got {text!r}")
-        host, _, port = text.rpartition(":")
-        host = host.strip("[]")
-        try:
-            p = int(port)
-        except ValueError:
-            raise self.error(key, f"port must be an integer, got {port!r}") from None
-        if not 0 < p < 65536:
-            raise self.error(key, f"port must be 1..65535, got {p}")
-        if not host:
-            raise self.error(key, "host is empty")
-        return host, p
-
-    def section(self, key: str, default_empty: bool = True) -> "Section":
-        v = self._get(key, {} if default_empty else _REQUIRED)
-        if not isinstance(v, dict):
-            raise self.error(key, f"must be a mapping, got {type(v).__name__}")
-        return Section(v, self.path, self.field(key))
-
-    def items(self, key: str, default_empty: bool = True) -> list["Section"]:
-        v = self._get(key, [] if default_empty else _REQUIRED)
-        if not isinstance(v, list):
-            raise self.error(key, f"must be a list, got {type(v).__name__}")
-        out = []
-        for i, item in enumerate(v):
-            if not isinstance(item, dict):
-                raise self.error(f"{key}[{i}]", f"must be a mapping, got {type(item).__name__}")
-            out.append(Section(item, self.path, self.field(f"{key}[{i}]")))
-        return out
-
-    def raw_list(self, key: str, default: Any = _REQUIRED) -> list:
-        v = self._get(key, default)
-        if not isinstance(v, list):
-            raise self.error(key, f"must be a list, got {type(v).__name__}")
-        return v
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self._used)
-        if unknown:
-            raise self.error(unknown[0], "unknown field")

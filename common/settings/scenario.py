@@ -6,15 +6,105 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from msgspec import UNSET, Meta, UnsetType, field
 
 from ..hal.sim.environment import HandImpedance, JointWall, Sponge
 from ..hal.sim.profiles import DEFAULT_PROFILE, PROFILES
 from ..model.dynamics import OmniParameters
 from ..hal.sim.operator import ReactiveSettings
 from ..hal.sim.motion import ReferenceMotion, Sine
-from .reader import Section, load_yaml
+from .reader import ConfigError, load_yaml
+from .schema import Origin, Schema, convert
 
 MAX_DELAY_MS = 5000.0
+
+Positive = Annotated[float, Meta(gt=0)]
+NonNeg = Annotated[float, Meta(ge=0)]
+Vec3 = tuple[float, float, float]
+Joint = Annotated[int, Meta(ge=1, le=3)]
+# the simulator's classes hold their own defaults: the schema reads them from there
+_HAND, _REACTIVE = HandImpedance(), ReactiveSettings()
+_WALL, _SPONGE = JointWall(0, 0.0), Sponge((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+
+
+class SineSection(Schema):
+    """One of ``operator.sines``."""
+    joint: Joint
+    amplitude_deg: float
+    period_s: Positive
+    phase_deg: float = 0.0
+    start_s: NonNeg = 0.0
+
+
+class HandSection(Schema):
+    """``operator.hand``."""
+    stiffness: tuple[Positive, Positive, Positive] = _HAND.stiffness
+    damping: tuple[NonNeg, NonNeg, NonNeg] = _HAND.damping
+    gravity_support: Annotated[float, Meta(ge=0, le=2.0)] = _HAND.gravity_support
+    mass: Annotated[float, Meta(ge=0, le=5.0)] = _HAND.mass
+
+
+class ReactiveSection(Schema):
+    """``operator.reactive``."""
+    reaction_s: Annotated[float, Meta(ge=0, le=2.0)] = _REACTIVE.reaction_s
+    hold_level: Annotated[float, Meta(gt=0, le=1.0)] = _REACTIVE.hold_level
+    withdraw_level: Annotated[float, Meta(gt=0, le=1.0)] = _REACTIVE.withdraw_level
+    hold_s: Annotated[float, Meta(ge=0, le=30.0)] = _REACTIVE.hold_s
+    adapt_s: Annotated[float, Meta(ge=0, le=10.0)] = _REACTIVE.adapt_s
+
+
+class OperatorSection(Schema):
+    """``operator``."""
+    waypoints_deg: Annotated[tuple[tuple[float, float, float, float], ...], Meta(min_length=1)]
+    """[t_s, q1_deg, q2_deg, q3_deg], times increasing strictly."""
+    sines: tuple[SineSection, ...] = ()
+    hand: HandSection = field(default_factory=HandSection)
+    model: Literal["scripted", "reactive"] = "scripted"
+    reactive: ReactiveSection = field(default_factory=ReactiveSection)
+
+
+class JointWallSection(Schema, tag_field="type", tag="joint_wall"):
+    joint: Joint
+    position_deg: float
+    side: Literal["upper", "lower"] = _WALL.side
+    stiffness: Positive = _WALL.stiffness
+    damping: NonNeg = _WALL.damping
+
+
+class SpongeSection(Schema, tag_field="type", tag="sponge"):
+    point: Vec3
+    normal: Vec3
+    stiffness: Positive = _SPONGE.stiffness
+    damping: NonNeg = _SPONGE.damping
+    friction: NonNeg = _SPONGE.friction
+
+
+class ProfileSection(Schema):
+    """``device`` of a scenario: what the simulated plants are made of."""
+    profile: str = DEFAULT_PROFILE
+
+
+class ModelErrorSection(Schema):
+    """``model_error``: the profile's (``device.profile``) where a key is absent."""
+    k_scale: tuple[Positive, Positive, Positive, Positive, Positive, Positive, Positive, Positive, Positive,
+                   Positive] | UnsetType = UNSET
+    viscous: tuple[NonNeg, NonNeg, NonNeg] | UnsetType = UNSET
+    coulomb: tuple[NonNeg, NonNeg, NonNeg] | UnsetType = UNSET
+
+
+class ScenarioFile(Schema):
+    """A scenario file (config/scenarios/*.yaml)."""
+    duration_s: Annotated[float, Meta(gt=0, le=3600.0)]
+    operator: OperatorSection
+    name: str | UnsetType = UNSET                      # the file's name
+    delay_ms: Annotated[float, Meta(ge=0, le=MAX_DELAY_MS)] = 0.0
+    startup_s: NonNeg = 1.0
+    obstacles: tuple[JointWallSection | SpongeSection, ...] = ()
+    device: ProfileSection = field(default_factory=ProfileSection)
+    model_error: ModelErrorSection = field(default_factory=ModelErrorSection)
+    slave_start_deg: Vec3 | UnsetType = UNSET          # the first waypoint
 
 
 @dataclass(frozen=True)
@@ -36,27 +126,24 @@ class ModelError:
         return {"viscous": self.viscous, "coulomb": self.coulomb}
 
 
-def _model_error(top: Section) -> ModelError:
-    dev = top.section("device")
-    name = dev.string("profile", DEFAULT_PROFILE, choices=tuple(PROFILES))
-    dev.done()
+def _model_error(top: ScenarioFile, source: str) -> ModelError:
+    name = top.device.profile
+    if name not in PROFILES:
+        raise ConfigError(source, "device.profile", f"must be one of {', '.join(PROFILES)}; got {name!r}")
     prof = PROFILES[name]
     scale = [1.0] * 10
     if prof.gravity is not None:  # the plants' k8..k10, as factors of the paper's constants
         paper = OmniParameters.paper().k
         scale[7:10] = [g / p for g, p in zip(prof.gravity, paper[7:10])]
-    me = top.section("model_error")
-    has_v, has_c = me.has("viscous"), me.has("coulomb")
-    out = ModelError(
-        k_scale=me.vector("k_scale", 10, default=scale, positive=True),
-        viscous=me.vector("viscous", default=list(prof.master_viscous), nonneg=True),
-        coulomb=me.vector("coulomb", default=list(prof.master_coulomb), nonneg=True),
-        slave_viscous=None if has_v else prof.slave_viscous,
-        slave_coulomb=None if has_c else prof.slave_coulomb,
+    me = top.model_error
+    return ModelError(
+        k_scale=tuple(scale) if isinstance(me.k_scale, UnsetType) else me.k_scale,
+        viscous=prof.master_viscous if isinstance(me.viscous, UnsetType) else me.viscous,
+        coulomb=prof.master_coulomb if isinstance(me.coulomb, UnsetType) else me.coulomb,
+        slave_viscous=prof.slave_viscous if isinstance(me.viscous, UnsetType) else None,
+        slave_coulomb=prof.slave_coulomb if isinstance(me.coulomb, UnsetType) else None,
         profile=name,
     )
-    me.done()
-    return out
 
 
 @dataclass(frozen=True)
@@ -75,90 +162,49 @@ class Scenario:
     reactive: ReactiveSettings = ReactiveSettings()
 
 
-def _deg(v: tuple[float, ...]) -> tuple[float, ...]:
-    return tuple(math.radians(x) for x in v)
+def _deg(v: tuple[float, ...]) -> tuple[float, float, float]:
+    return (math.radians(v[0]), math.radians(v[1]), math.radians(v[2]))
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    top = Section(load_yaml(path), path)
-    name = top.string("name", Path(path).stem)
-    duration = top.number("duration_s", positive=True, maximum=3600.0)
-    delay = top.number("delay_ms", 0.0, nonneg=True, maximum=MAX_DELAY_MS)
-    startup = top.number("startup_s", 1.0, nonneg=True)
+    """A scenario file (a shipped one, ``config/scenarios/paper.yaml``, from any directory)."""
+    return scenario_from_dict(load_yaml(path), source=str(path))
 
-    op = top.section("operator", default_empty=False)
-    raw = op.raw_list("waypoints_deg")
+
+def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    """A scenario from a mapping as its YAML would give it (a sweep's grid point): the same
+    checks as a file's, an error naming ``source`` and the field; ``name`` defaults to the
+    stem of ``source``."""
+    top = convert(data, ScenarioFile, source)
+    op = Origin(source, "operator")
     waypoints = []
-    for i, w in enumerate(raw):
-        key = f"waypoints_deg[{i}]"
-        if not isinstance(w, list) or len(w) != 4:
-            raise op.error(key, f"must be [t_s, q1_deg, q2_deg, q3_deg], got {w!r}")
-        vals = [op._check_number(f"{key}[{j}]", x, False, False, None, None, False) for j, x in enumerate(w)]
-        waypoints.append([vals[0]] + [math.radians(x) for x in vals[1:]])
-    if not waypoints:
-        raise op.error("waypoints_deg", "needs at least one waypoint")
-    for i in range(1, len(waypoints)):
-        if waypoints[i][0] <= waypoints[i - 1][0]:
+    for i, w in enumerate(top.operator.waypoints_deg):
+        if waypoints and w[0] <= waypoints[-1][0]:
             raise op.error(f"waypoints_deg[{i}]", "times must increase strictly")
-    sines = []
-    for s in op.items("sines"):
-        joint = int(s.number("joint", integer=True, minimum=1, maximum=3))
-        sines.append(Sine(joint=joint - 1,
-                          amplitude=math.radians(s.number("amplitude_deg")),
-                          period=s.number("period_s", positive=True),
-                          phase=math.radians(s.number("phase_deg", 0.0)),
-                          start=s.number("start_s", 0.0, nonneg=True)))
-        s.done()
-    hand_sec = op.section("hand")
-    hand = HandImpedance(
-        stiffness=hand_sec.vector("stiffness", default=list(HandImpedance().stiffness), positive=True),
-        damping=hand_sec.vector("damping", default=list(HandImpedance().damping), nonneg=True),
-        gravity_support=hand_sec.number("gravity_support", 1.0, nonneg=True, maximum=2.0),
-        mass=hand_sec.number("mass", HandImpedance().mass, nonneg=True, maximum=5.0),
-    )
-    hand_sec.done()
-    model = op.string("model", "scripted", choices=("scripted", "reactive"))
-    rs = op.section("reactive")
-    d = ReactiveSettings()
-    reactive = ReactiveSettings(
-        reaction_s=rs.number("reaction_s", d.reaction_s, nonneg=True, maximum=2.0),
-        hold_level=rs.number("hold_level", d.hold_level, positive=True, maximum=1.0),
-        withdraw_level=rs.number("withdraw_level", d.withdraw_level, positive=True, maximum=1.0),
-        hold_s=rs.number("hold_s", d.hold_s, nonneg=True, maximum=30.0),
-        adapt_s=rs.number("adapt_s", d.adapt_s, nonneg=True, maximum=10.0))
-    rs.done()
-    op.done()
+        waypoints.append([w[0], math.radians(w[1]), math.radians(w[2]), math.radians(w[3])])
+    sines = [Sine(joint=s.joint - 1, amplitude=math.radians(s.amplitude_deg), period=s.period_s,
+                  phase=math.radians(s.phase_deg), start=s.start_s) for s in top.operator.sines]
+    h = top.operator.hand
+    hand = HandImpedance(stiffness=h.stiffness, damping=h.damping, gravity_support=h.gravity_support, mass=h.mass)
+    r = top.operator.reactive
+    reactive = ReactiveSettings(reaction_s=r.reaction_s, hold_level=r.hold_level, withdraw_level=r.withdraw_level,
+                                hold_s=r.hold_s, adapt_s=r.adapt_s)
     motion = ReferenceMotion(waypoints, sines)
-
-    obstacles = []
-    for ob in top.items("obstacles"):
-        kind = ob.string("type", choices=("joint_wall", "sponge"))
-        if kind == "joint_wall":
-            obstacles.append(JointWall(
-                joint=int(ob.number("joint", integer=True, minimum=1, maximum=3)) - 1,
-                position=math.radians(ob.number("position_deg")),
-                side=ob.string("side", "upper", choices=("upper", "lower")),
-                stiffness=ob.number("stiffness", 3.0, positive=True),
-                damping=ob.number("damping", 0.01, nonneg=True)))
+    obstacles: list[JointWall | Sponge] = []
+    for i, ob in enumerate(top.obstacles):
+        if isinstance(ob, JointWallSection):
+            obstacles.append(JointWall(joint=ob.joint - 1, position=math.radians(ob.position_deg), side=ob.side,
+                                       stiffness=ob.stiffness, damping=ob.damping))
         else:
-            normal = ob.vector("normal")
-            norm = math.sqrt(sum(x * x for x in normal))
+            norm = math.sqrt(sum(x * x for x in ob.normal))
             if norm < 1e-9:
-                raise ob.error("normal", "must not be zero")
-            obstacles.append(Sponge(
-                point=ob.vector("point"),
-                normal=tuple(x / norm for x in normal),  # type: ignore[arg-type]
-                stiffness=ob.number("stiffness", 300.0, positive=True),
-                damping=ob.number("damping", 2.0, nonneg=True),
-                friction=ob.number("friction", 1.0, nonneg=True)))
-        ob.done()
-
-    model_error = _model_error(top)
-    if top.has("slave_start_deg"):
-        slave_start = _deg(top.vector("slave_start_deg"))
-    else:
-        slave_start = motion.start_position
-    top.done()
-    return Scenario(name=name, path=str(path), duration_s=duration, delay_ms=delay, motion=motion,
-                    hand=hand, obstacles=tuple(obstacles), model_error=model_error,
-                    slave_start=slave_start, startup_s=startup, operator_model=model, reactive=reactive)  # type: ignore[arg-type]
+                raise ConfigError(source, f"obstacles[{i}].normal", "must not be zero")
+            obstacles.append(Sponge(point=ob.point, normal=(ob.normal[0] / norm, ob.normal[1] / norm,
+                                                             ob.normal[2] / norm),
+                                    stiffness=ob.stiffness, damping=ob.damping, friction=ob.friction))
+    model_error = _model_error(top, source)
+    slave_start = motion.start_position if isinstance(top.slave_start_deg, UnsetType) else _deg(top.slave_start_deg)
+    return Scenario(name=Path(source).stem if isinstance(top.name, UnsetType) else top.name, path=source,
+                    duration_s=top.duration_s, delay_ms=top.delay_ms, motion=motion, hand=hand,
+                    obstacles=tuple(obstacles), model_error=model_error, slave_start=slave_start,
+                    startup_s=top.startup_s, operator_model=top.operator.model, reactive=reactive)
