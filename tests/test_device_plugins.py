@@ -16,15 +16,15 @@ pytestmark = pytest.mark.integration
 
 TOY = '''
 """A backend of this test's own: a device that holds still, with one setting."""
-from dataclasses import dataclass
+from typing import Annotated
+import msgspec
 from common.hal.backends import DeviceBackend
 from common.hal.device import Device, JointReading, Status
 
 
-@dataclass(frozen=True)
-class ToySettings:
-    hold_deg: float = 10.0
-    torque_limit: tuple = (0.35, 0.35, 0.35)
+class ToySettings(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    hold_deg: Annotated[float, msgspec.Meta(le=90.0)] = 10.0
+    torque_limit: tuple[float, float, float] = (0.35, 0.35, 0.35)
 
 
 class ToyDevice(Device):
@@ -42,11 +42,7 @@ class ToyDevice(Device):
 
 class ToyBackend(DeviceBackend):
     name = "toy"
-
-    def read_settings(self, section):
-        out = ToySettings(hold_deg=section.number("hold_deg", 10.0, maximum=90.0))
-        section.done()
-        return out
+    settings_schema = ToySettings
 
     def build(self, settings, side, scenario, t0):
         import math

@@ -10,7 +10,7 @@ import time
 import pytest
 
 from common.settings.network import read_net
-from common.settings.reader import ConfigError, Section
+from common.settings.reader import ConfigError
 from common.runtime.timerfd import PeriodicTimer
 from daemons import ROOT, free_udp_port, read_csv, start, summary
 
@@ -40,7 +40,7 @@ def test_bad_phase_and_priority_are_config_errors():
     for raw, field in (({"tick_phase": 1.0}, "tick_phase"), ({"tick_phase": -0.1}, "tick_phase"),
                        ({"rt_priority": 100}, "rt_priority"), ({"rt_priority": 1.5}, "rt_priority")):
         with pytest.raises(ConfigError, match=field):
-            read_net(Section(raw, "x.yaml", "network"), "slave", "x.yaml")
+            read_net(raw, "slave", "x.yaml")
     assert read_net(None, "master", "x.yaml").tick_phase == 0.0
     assert read_net(None, "slave", "x.yaml").tick_phase == 0.5
     r = subprocess.run([sys.executable, "-m", "slave", "--rt-priority", "120"], cwd=ROOT, capture_output=True,

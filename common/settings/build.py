@@ -48,6 +48,6 @@ def build_device(cfg: SideConfig, scenario: Scenario | None, t0: float = 0.0, cl
 def build_side(cfg: SideConfig, endpoint: Endpoint, device: Device, log: logging.Logger | None = None,
                script_start: str = "link_up") -> MasterSide | SlaveSide:
     core = build_core(cfg)
-    if cfg.role == "master":
+    if isinstance(core, MasterCore):
         return MasterSide(core, endpoint, device, log, script_start=script_start)
     return SlaveSide(core, endpoint, device, log)

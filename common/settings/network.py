@@ -26,7 +26,7 @@ Millis = Annotated[float, Meta(gt=0, le=10000.0)]
 Seconds = Annotated[float, Meta(ge=0)]
 
 
-class Network(Schema, kw_only=True):
+class Network(Schema, kw_only=True, frozen=True):
     """``network`` of a side's file; the flags of ``common.settings.cli.FLAG_KEYS`` are laid over it."""
     listen: Annotated[str, Meta(description="HOST:PORT to bind")]
     peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")]
@@ -61,7 +61,7 @@ class Network(Schema, kw_only=True):
     tick_phase: Annotated[float, Meta(ge=0, le=0.999)] = 0.0
 
 
-class MasterNetwork(Network, kw_only=True):
+class MasterNetwork(Network, kw_only=True, frozen=True):
     listen: Annotated[str, Meta(description="HOST:PORT to bind")] = "127.0.0.1:47001"
     peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")] = "127.0.0.1:47002"
 
@@ -69,7 +69,7 @@ class MasterNetwork(Network, kw_only=True):
 # On one host the two loops tick half a period apart: neither ever waits for the other's
 # tick, each peer's datagram is handled between our ticks, and a state the master sends
 # is used by the slave half a period later (its errors reach the master a period after).
-class SlaveNetwork(Network, kw_only=True):
+class SlaveNetwork(Network, kw_only=True, frozen=True):
     listen: Annotated[str, Meta(description="HOST:PORT to bind")] = "127.0.0.1:47002"
     peer: Annotated[str, Meta(description="HOST:PORT of the other daemon")] = "127.0.0.1:47001"
     tick_phase: Annotated[float, Meta(ge=0, le=0.999)] = 0.5

@@ -29,7 +29,7 @@ _HAND, _REACTIVE = HandImpedance(), ReactiveSettings()
 _WALL, _SPONGE = JointWall(0, 0.0), Sponge((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
 
 
-class SineSection(Schema):
+class SineSection(Schema, frozen=True):
     """One of ``operator.sines``."""
     joint: Joint
     amplitude_deg: float
@@ -38,7 +38,7 @@ class SineSection(Schema):
     start_s: NonNeg = 0.0
 
 
-class HandSection(Schema):
+class HandSection(Schema, frozen=True):
     """``operator.hand``."""
     stiffness: tuple[Positive, Positive, Positive] = _HAND.stiffness
     damping: tuple[NonNeg, NonNeg, NonNeg] = _HAND.damping
@@ -46,7 +46,7 @@ class HandSection(Schema):
     mass: Annotated[float, Meta(ge=0, le=5.0)] = _HAND.mass
 
 
-class ReactiveSection(Schema):
+class ReactiveSection(Schema, frozen=True):
     """``operator.reactive``."""
     reaction_s: Annotated[float, Meta(ge=0, le=2.0)] = _REACTIVE.reaction_s
     hold_level: Annotated[float, Meta(gt=0, le=1.0)] = _REACTIVE.hold_level
@@ -55,7 +55,7 @@ class ReactiveSection(Schema):
     adapt_s: Annotated[float, Meta(ge=0, le=10.0)] = _REACTIVE.adapt_s
 
 
-class OperatorSection(Schema):
+class OperatorSection(Schema, frozen=True):
     """``operator``."""
     waypoints_deg: Annotated[tuple[tuple[float, float, float, float], ...], Meta(min_length=1)]
     """[t_s, q1_deg, q2_deg, q3_deg], times increasing strictly."""
@@ -65,15 +65,15 @@ class OperatorSection(Schema):
     reactive: ReactiveSection = field(default_factory=ReactiveSection)
 
 
-class JointWallSection(Schema, tag_field="type", tag="joint_wall"):
+class JointWallSection(Schema, tag_field="type", tag="joint_wall", frozen=True):
     joint: Joint
     position_deg: float
-    side: Literal["upper", "lower"] = _WALL.side
+    side: Literal["upper", "lower"] = "upper" if _WALL.side == "upper" else "lower"
     stiffness: Positive = _WALL.stiffness
     damping: NonNeg = _WALL.damping
 
 
-class SpongeSection(Schema, tag_field="type", tag="sponge"):
+class SpongeSection(Schema, tag_field="type", tag="sponge", frozen=True):
     point: Vec3
     normal: Vec3
     stiffness: Positive = _SPONGE.stiffness
@@ -81,12 +81,12 @@ class SpongeSection(Schema, tag_field="type", tag="sponge"):
     friction: NonNeg = _SPONGE.friction
 
 
-class ProfileSection(Schema):
+class ProfileSection(Schema, frozen=True):
     """``device`` of a scenario: what the simulated plants are made of."""
     profile: str = DEFAULT_PROFILE
 
 
-class ModelErrorSection(Schema):
+class ModelErrorSection(Schema, frozen=True):
     """``model_error``: the profile's (``device.profile``) where a key is absent."""
     k_scale: tuple[Positive, Positive, Positive, Positive, Positive, Positive, Positive, Positive, Positive,
                    Positive] | UnsetType = UNSET
@@ -94,7 +94,7 @@ class ModelErrorSection(Schema):
     coulomb: tuple[NonNeg, NonNeg, NonNeg] | UnsetType = UNSET
 
 
-class ScenarioFile(Schema):
+class ScenarioFile(Schema, frozen=True):
     """A scenario file (config/scenarios/*.yaml)."""
     duration_s: Annotated[float, Meta(gt=0, le=3600.0)]
     operator: OperatorSection
@@ -177,7 +177,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
     stem of ``source``."""
     top = convert(data, ScenarioFile, source)
     op = Origin(source, "operator")
-    waypoints = []
+    waypoints: list[list[float]] = []
     for i, w in enumerate(top.operator.waypoints_deg):
         if waypoints and w[0] <= waypoints[-1][0]:
             raise op.error(f"waypoints_deg[{i}]", "times must increase strictly")

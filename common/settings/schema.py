@@ -22,6 +22,7 @@ import msgspec
 from .reader import MAX_MAGNITUDE, ConfigError
 
 S = TypeVar("S")
+St = TypeVar("St", bound=msgspec.Struct)
 OVERLAY_SOURCE = "command line"
 
 
@@ -76,7 +77,7 @@ def convert(data: Any, schema: type[S], source: str, prefix: str = "",
         raise _config_error(str(exc), data, schema, origin) from None
 
 
-def overlay(base: S, flags: Mapping[str, Any], names: Mapping[str, str]) -> tuple[S, Origin | None]:
+def overlay(base: St, flags: Mapping[str, Any], names: Mapping[str, str]) -> tuple[St, Origin | None]:
     """``base`` with the command line's values laid over it (None: not given), checked by
     ``base``'s own schema, and which keys they were."""
     given = {k: v for k, v in flags.items() if v is not None}

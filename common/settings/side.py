@@ -36,7 +36,7 @@ DriftGain = Annotated[float, Meta(ge=0, le=100.0)]
 _TDPA, _WAVE = TdpaSettings(), WaveSettings()  # a scheme's defaults are its settings class's (common.core.schemes)
 
 
-class ModelSettings(Schema):
+class ModelSettings(Schema, frozen=True):
     """``model``: the controller's model (the hats)."""
     constants: Literal["paper", "public_copy"] = "paper"
     coriolis: Literal["christoffel", "printed"] = "christoffel"
@@ -48,7 +48,7 @@ class ModelSettings(Schema):
         return PhantomOmni(params=params, coriolis_form=self.coriolis)
 
 
-class TdpaSection(Schema):
+class TdpaSection(Schema, frozen=True):
     """``control.tdpa``."""
     passivity_control: bool = _TDPA.passivity_control
     drift_compensation: bool = _TDPA.drift_compensation
@@ -60,7 +60,7 @@ class TdpaSection(Schema):
                             drift_gain=self.drift_gain, drift_max_speed=self.drift_max_speed)
 
 
-class WaveSection(Schema):
+class WaveSection(Schema, frozen=True):
     """``control.wave``."""
     impedance: tuple[Impedance, Impedance, Impedance] = _WAVE.impedance
     filter_hz: Annotated[float, Meta(gt=0, le=1000.0)] = _WAVE.filter_hz
@@ -72,19 +72,19 @@ class WaveSection(Schema):
                             drift_correction=self.drift_correction, drift_gain=self.drift_gain)
 
 
-class ClutchWindow(Schema, array_like=True):
+class ClutchWindow(Schema, array_like=True, frozen=True):
     """One ``[start_s, duration_s]`` of ``control.clutch.schedule``."""
     start_s: Annotated[float, Meta(ge=0)]
     duration_s: Annotated[float, Meta(gt=0)]
 
 
-class ClutchSection(Schema):
+class ClutchSection(Schema, frozen=True):
     """``control.clutch`` (master)."""
     reengage_s: Annotated[float, Meta(gt=0, le=10.0)] = 0.5
     schedule: tuple[ClutchWindow, ...] = ()    # from the link's first coming up
 
 
-class SlaveControl(Schema):
+class SlaveControl(Schema, frozen=True):
     """``control`` of a slave (and the keys a master's shares)."""
     kp: tuple[Gain, Gain, Gain] = (400.0, 400.0, 400.0)
     kd: tuple[Gain, Gain, Gain] = (40.0, 40.0, 40.0)
@@ -94,7 +94,7 @@ class SlaveControl(Schema):
     wave: WaveSection = field(default_factory=WaveSection)
 
 
-class MasterControl(SlaveControl):
+class MasterControl(SlaveControl, frozen=True):
     """``control`` of a master."""
     threshold_deg: tuple[ThresholdDeg, ThresholdDeg, ThresholdDeg] = (3.0, 7.0, 7.0)
     gravity_compensation: Literal["thresholded", "always"] = "thresholded"
@@ -102,12 +102,12 @@ class MasterControl(SlaveControl):
     clutch: ClutchSection = field(default_factory=ClutchSection)
 
 
-class Estimator(Schema):
+class Estimator(Schema, frozen=True):
     """``estimator``."""
     bandwidth_hz: Annotated[float, Meta(gt=0)] = 20.0
 
 
-class SideFile(Schema):
+class SideFile(Schema, frozen=True):
     """A side's file (the keys both roles have)."""
     # ticks a second: whole
     rate_hz: Annotated[int, Meta(ge=10, le=20000, description="control rate, Hz")] = 1600
@@ -119,16 +119,16 @@ class SideFile(Schema):
     """read by ``common.settings.network`` (with the command line laid over it)."""
 
 
-class DeviceChoice(Schema):
+class DeviceChoice(Schema, frozen=True):
     """``device.backend`` (the other keys of ``device`` are the backends' sections)."""
     backend: Annotated[str, Meta(description="device backend")] = "simulated"
 
 
-class MasterFile(SideFile):
+class MasterFile(SideFile, frozen=True):
     control: MasterControl = field(default_factory=MasterControl)
 
 
-class SlaveFile(SideFile):
+class SlaveFile(SideFile, frozen=True):
     control: SlaveControl = field(default_factory=SlaveControl)
 
 
@@ -218,7 +218,7 @@ def _devices(raw: dict[str, Any], role: str, source: str, backend: str | None) -
     allowed = [n for n in names if role in backends.backend(n).roles]
     if choice.backend not in allowed:
         raise origin.error("backend", f"must be one of {', '.join(allowed)}; got {choice.backend!r}")
-    devices = {name: convert(sections.get(name, {}), backends.backend(name).settings_schema, source,
+    devices: dict[str, Any] = {name: convert(sections.get(name, {}), backends.backend(name).settings_schema, source,
                              f"device.{name}") for name in names}
     return choice.backend, devices
 
