@@ -10,14 +10,17 @@ from common.core.messages import MasterState, SlaveErrors
 from common.core.safety import MASTER_TRANSITIONS, SLAVE_TRANSITIONS, MasterMode, SafetySettings, SlaveMode
 from common.hal.sim.plant import SimulatedOmni
 from common.core.cores import MasterCore, SlaveCore, command
+from common.settings.schema import default_of
+from common.settings.side import SlaveControl
 
 DT = 1 / 1600
 GAINS = Gains((400.0,) * 3, (40.0,) * 3)
+HOLD = default_of(SlaveControl, "hold_damping")  # the settings' default
 Z = (0.0, 0.0, 0.0)
 
 
 def slave_rig(q0=(0.0, 0.5, 0.5)):
-    core = SlaveCore(PhantomOmni(), GAINS, 20.0)
+    core = SlaveCore(PhantomOmni(), GAINS, 20.0, HOLD)
     dev = SimulatedOmni(q0=q0, encoder_quantum=0.0)
     dev.configure()
     dev.activate()
@@ -81,7 +84,7 @@ def test_link_loss_holds_and_the_return_resumes():
 
 
 def test_overspeed_trips_to_hold_until_quiet():
-    core = SlaveCore(PhantomOmni(), GAINS, 20.0, safety=SafetySettings(max_speed=1.0, quiet_s=0.2))
+    core = SlaveCore(PhantomOmni(), GAINS, 20.0, HOLD, safety=SafetySettings(max_speed=1.0, quiet_s=0.2))
     core.on_state(MasterState(1, 0.0, (0.0, 0.5, 0.5), Z, Z), 0.0)
     t = 0.0
     for i in range(400):  # a fast ramp of the measured angle: 3 rad/s
@@ -92,7 +95,7 @@ def test_overspeed_trips_to_hold_until_quiet():
 
 
 def test_master_feedback_fades_out_without_link_and_ramps_in_when_the_slave_tracks():
-    core = MasterCore(PhantomOmni(), GAINS, Thresholds.degrees(3, 7, 7), 20.0)
+    core = MasterCore(PhantomOmni(), GAINS, Thresholds.degrees(3, 7, 7), 20.0, gravity_compensation="thresholded")
     q = (0.0, 0.5, 0.5)
     for i in range(10):
         core.step(i * DT, q)

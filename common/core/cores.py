@@ -51,10 +51,11 @@ def command(device: Device, tau: Vec3, now: float) -> bool:
 
 
 class SlaveCore:
-    """Slave: eq 24 on the latest master state, inside the safety states of ``common.safety``."""
+    """Slave: eq 24 on the latest master state, inside the safety states of ``common.safety``.
+    ``hold_damping`` has no default here: the settings' schema holds it (``common.settings.side``)."""
 
     def __init__(self, model: PhantomOmni, gains: Gains, bandwidth_hz: float,
-                 hold_damping: Vec3 = (0.01, 0.01, 0.005), safety: SafetySettings | None = None,
+                 hold_damping: Vec3, safety: SafetySettings | None = None,
                  scheme: SchemeSettings | None = None, torque_limit: Vec3 | None = None) -> None:
         self.model = model
         self.gains = gains
@@ -245,11 +246,12 @@ class SlaveCore:
 
 
 class MasterCore:
-    """Master: eq 25 from the slave's errors; zero without the link, ramped back in after it."""
+    """Master: eq 25 from the slave's errors; zero without the link, ramped back in after it.
+    ``gravity_compensation`` has no default here: the settings' schema holds it (``common.settings.side``)."""
 
     def __init__(self, model: PhantomOmni, gains: Gains, thresholds: Thresholds, bandwidth_hz: float,
-                 slave_accel: str = "zero", safety: SafetySettings | None = None,
-                 gravity_compensation: str = "thresholded", scheme: SchemeSettings | None = None,
+                 slave_accel: str = "zero", safety: SafetySettings | None = None, *,
+                 gravity_compensation: str, scheme: SchemeSettings | None = None,
                  torque_limit: Vec3 | None = None) -> None:
         self.law = MasterLaw(model, gains, thresholds, slave_accel, gravity_compensation)
         settings = scheme or SchemeSettings()

@@ -23,18 +23,35 @@ from .trace_writer import TraceWriter
 log = logging.getLogger("teleop.experiment")
 
 
+PORTS_HELP = "realtime mode: master,slave UDP ports on loopback"
+
+
+class _Parser(argparse.ArgumentParser):
+    """Defaults that come from the settings' schema are written into the help only when the
+    help is shown: the schema's modules are not imported before the trace writer starts."""
+
+    def format_help(self) -> str:
+        from ..settings.network import default_ports
+        for action in self._actions:
+            if action.dest == "ports":
+                action.help = f"{PORTS_HELP} (default {default_ports()}: the sides' network.listen defaults)"
+        return super().format_help()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="teleop-experiment", description=__doc__.splitlines()[0])
+    p = _Parser(prog="teleop-experiment", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help="scenario YAML (config/scenarios/*.yaml)")
     p.add_argument("--delay-ms", type=float, default=None,
                    help="injected delay each way in ms (default: the scenario's delay_ms)")
     p.add_argument("--mode", choices=("virtual", "realtime"), default="virtual")
     p.add_argument("--out", required=True, help="output directory for trace.csv and summary.json")
-    p.add_argument("--master-config", default="config/master.yaml")
-    p.add_argument("--slave-config", default="config/slave.yaml")
+    p.add_argument("--master-config", default="config/master.yaml",
+                   help="the master's YAML (default config/master.yaml: the working directory's, else the shipped one)")
+    p.add_argument("--slave-config", default="config/slave.yaml",
+                   help="the slave's YAML (default config/slave.yaml: the working directory's, else the shipped one)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--scheme", choices=scheme_names(), help="bilateral scheme for both sides, over control.scheme")
-    p.add_argument("--ports", default="47001,47002", help="realtime mode: master,slave UDP ports on loopback")
+    p.add_argument("--ports", help=PORTS_HELP)
     p.add_argument("--no-figures", action="store_true", help="do not draw joint1.png..joint3.png")
     p.add_argument("--record", help="also write the merged run here: PATH.csv (the trace) or PATH.mcap "
                                     "(ROS 2 messages, docs/recording.md)")
@@ -102,7 +119,9 @@ def _run(args, writer: TraceWriter | None, request: StopRequest) -> int:
             from ..settings.cli import check_output_path
             check_output_path(args.record, "--record")
         if args.mode == "realtime":
+            from ..settings.network import default_ports
             from .realtime import run_realtime
+            args.ports = args.ports or default_ports()
             return run_realtime(args, scenario, mcfg, scfg, request)
         assert writer is not None
         if mcfg.backend != "simulated" or scfg.backend != "simulated":

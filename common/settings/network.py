@@ -78,6 +78,11 @@ class SlaveNetwork(Network, kw_only=True, frozen=True):
 NETWORKS: dict[str, type[Network]] = {"master": MasterNetwork, "slave": SlaveNetwork}
 
 
+def default_ports() -> str:
+    """``MASTER,SLAVE``: the UDP ports of the two sides' default ``network.listen``."""
+    return ",".join(str(parse_hostport(default_of(NETWORKS[r], "listen"))[1]) for r in ("master", "slave"))
+
+
 @dataclass(frozen=True)
 class FaultInjection:
     """What the daemon does to the datagrams it sends (the defaults: the schema's, ``Network``)."""

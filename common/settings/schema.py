@@ -241,3 +241,23 @@ def shown(value: Any) -> str:
 def help_default(schema: type, name: str, text: str | None = None) -> str:
     """A flag's help from the schema: the field's description (or ``text``) and its default."""
     return f"{text if text is not None else description(schema, name)} (default {shown(default_of(schema, name))})"
+
+
+REQUIRED = "(required)"
+
+
+def keys(schema: type, prefix: str = "") -> dict[str, Any]:
+    """Every key of ``schema`` (dotted, nested sections walked) and its default (``REQUIRED``
+    where it has none, ``msgspec.UNSET`` where another setting gives it): what docs/config.md
+    documents."""
+    out: dict[str, Any] = {}
+    for f in msgspec.structs.fields(schema):
+        name = f"{prefix}.{f.encode_name}" if prefix else f.encode_name
+        kind = _strip(f.type)
+        if isinstance(kind, type) and issubclass(kind, msgspec.Struct):
+            out.update(keys(kind, name))
+        elif f.default is msgspec.NODEFAULT and f.default_factory is msgspec.NODEFAULT:
+            out[name] = REQUIRED
+        else:
+            out[name] = default_of(schema, f.encode_name)
+    return out
