@@ -6,7 +6,6 @@ models, duplicates, reordering, outages): one record, read once, turned into the
 line by ``delay_line()`` and into the summary by ``as_dict()``.
 """
 
-from __future__ import annotations
 
 import ipaddress
 import os

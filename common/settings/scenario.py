@@ -1,7 +1,6 @@
 """Scenarios (config/scenarios/*.yaml): the operator's motion, the hand, the obstacles,
 the delay and the plants' model error, in SI units once read."""
 
-from __future__ import annotations
 
 import math
 from dataclasses import dataclass

@@ -11,6 +11,7 @@ scenario in under a second (docs/config.md, "why msgspec").
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import types
@@ -118,7 +119,7 @@ def _config_error(text: str, data: Any, schema: Any, origin: Origin) -> ConfigEr
         return ConfigError(*origin.where([*parts, u[1]]), "missing")
     kind = _type_at(schema, parts)
     if (u := re.fullmatch(r"(\w+)((?:\[\d+\])*): (.*)", msg, re.S)) and isinstance(kind, type) \
-            and issubclass(kind, msgspec.Struct) and u[1] in {f.encode_name for f in msgspec.structs.fields(kind)}:
+            and issubclass(kind, msgspec.Struct) and u[1] in _fields(kind):
         # a __post_init__'s ValueError("KEY: ..."): the struct's field KEY
         return ConfigError(*origin.where([*parts, u[1], *(int(i) for i in re.findall(r"\d+", u[2]))]), u[3])
     return ConfigError(*origin.where(parts), _say(msg, _value_at(data, parts), kind))
@@ -183,7 +184,7 @@ def _type_at(schema: Any, parts: Sequence[str | int]) -> Any:
     for p in parts:
         kind = _strip(kind)
         if isinstance(kind, type) and issubclass(kind, msgspec.Struct):
-            hints = {f.encode_name: f.type for f in msgspec.structs.fields(kind)}
+            hints = {k: f.type for k, f in _fields(kind).items()}
             if p not in hints:
                 return None
             kind = hints[p]
@@ -198,21 +199,32 @@ def _type_at(schema: Any, parts: Sequence[str | int]) -> Any:
     return _strip(kind)
 
 
+@functools.lru_cache(maxsize=None)
+def _fields(schema: type) -> dict[str, msgspec.structs.FieldInfo]:
+    """A schema's fields by key (msgspec resolves the annotations anew at each call: some ms)."""
+    return {f.encode_name: f for f in msgspec.structs.fields(schema)}
+
+
 def field_info(schema: type, name: str) -> msgspec.structs.FieldInfo:
-    for f in msgspec.structs.fields(schema):
-        if f.encode_name == name:
-            return f
-    raise KeyError(f"{schema.__name__} has no field {name!r}")
+    try:
+        return _fields(schema)[name]
+    except KeyError:
+        raise KeyError(f"{schema.__name__} has no field {name!r}") from None
 
 
 def default_of(schema: type, name: str) -> Any:
-    """A field's default, as the schema declares it (the one place it is written)."""
-    f = field_info(schema, name)
-    if f.default is not msgspec.NODEFAULT:
-        return f.default
-    if f.default_factory is not msgspec.NODEFAULT:
-        return f.default_factory()
-    raise KeyError(f"{schema.__name__}.{name} has no default (required)")
+    """A field's default, as the schema declares it (the one place it is written).  Read from
+    the Struct's own tables, which cost nothing, rather than ``msgspec.structs.fields``, which
+    resolves every annotation (the result classes' defaults are read at import)."""
+    names: tuple[str, ...] = getattr(schema, "__struct_fields__")
+    defaults: tuple[Any, ...] = getattr(schema, "__struct_defaults__")
+    if name not in names:
+        raise KeyError(f"{schema.__name__} has no field {name!r}")
+    i = names.index(name) - (len(names) - len(defaults))
+    if i < 0 or defaults[i] is msgspec.NODEFAULT:
+        raise KeyError(f"{schema.__name__}.{name} has no default (required)")
+    d = defaults[i]
+    return d.factory() if type(d).__name__ == "Factory" else d
 
 
 def description(schema: type, name: str) -> str:
@@ -251,7 +263,7 @@ def keys(schema: type, prefix: str = "") -> dict[str, Any]:
     where it has none, ``msgspec.UNSET`` where another setting gives it): what docs/config.md
     documents."""
     out: dict[str, Any] = {}
-    for f in msgspec.structs.fields(schema):
+    for f in _fields(schema).values():
         name = f"{prefix}.{f.encode_name}" if prefix else f.encode_name
         kind = _strip(f.type)
         if isinstance(kind, type) and issubclass(kind, msgspec.Struct):
