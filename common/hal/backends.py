@@ -42,8 +42,8 @@ class DeviceBackend:
 
     name = ""
 
-    settings_schema: type = type(None)
-    """The backend's settings: a ``msgspec.Struct`` (``frozen=True, forbid_unknown_fields=True``)
+    settings_schema: type | None = None
+    """The backend's settings (None: it has none, and ``device.<name>`` must be empty): a ``msgspec.Struct`` (``frozen=True, forbid_unknown_fields=True``)
     whose fields are the keys of ``device.<name>``, each with its default and bounds
     (``Annotated[float, msgspec.Meta(gt=0, le=1.0)]``); the settings convert the section into it
     strictly, so an unknown key, a wrong type or a value out of bounds is one line naming the

@@ -123,6 +123,10 @@ class DeviceChoice(Schema, frozen=True):
     backend: Annotated[str, Meta(description="device backend")] = "simulated"
 
 
+class NoSettings(Schema, frozen=True):
+    """The section of a backend without settings (``settings_schema`` None): every key unknown."""
+
+
 class MasterFile(SideFile, frozen=True):
     control: MasterControl = field(default_factory=MasterControl)
 
@@ -217,8 +221,10 @@ def _devices(raw: dict[str, Any], role: str, source: str, backend: str | None) -
     allowed = [n for n in names if role in backends.backend(n).roles]
     if choice.backend not in allowed:
         raise origin.error("backend", f"must be one of {', '.join(allowed)}; got {choice.backend!r}")
-    devices: dict[str, Any] = {name: convert(sections.get(name, {}), backends.backend(name).settings_schema, source,
-                             f"device.{name}") for name in names}
+    devices: dict[str, Any] = {}
+    for name in names:
+        schema = backends.backend(name).settings_schema or NoSettings
+        devices[name] = convert(sections.get(name, {}), schema, source, f"device.{name}")
     return choice.backend, devices
 
 
