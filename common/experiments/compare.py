@@ -185,7 +185,7 @@ def verdicts(rs: list[dict]) -> list[str]:
                            f"({gaps[high]:.2f} deg).")
         tr = {k: _m(v)["transparency"]["misfit"] for k, v in row.items() if _m(v)["transparency"]["misfit"] is not None}
         if len(tr) > 1:
-            best = min(tr, key=tr.get)
+            best = min(tr, key=lambda k: tr[k])
             out.append(f"- {d:g} ms: most transparent in contact `{best}` (misfit {tr[best]:.2f}); "
                        + ", ".join(f"`{k}` {v:.2f}" for k, v in sorted(tr.items()) if k != best) + ".")
     return out
