@@ -5,8 +5,8 @@ turned into the one line ``FILE: FIELD: message``.
 A schema's field default is the setting's only default: the loaders, ``docs/config.md``
 (checked against the schemas by ``tests/test_settings_schema.py``) and the console scripts'
 ``--help`` (``help_default``) all read it from the Struct.  msgspec rather than pydantic:
-its import and first conversion cost a few milliseconds of a command that runs a 45 s
-scenario in under a second (docs/config.md, "why msgspec").
+its import and first conversion cost some 10 ms of a command that runs a 45 s scenario in
+under a second, pydantic's some 100 (docs/config.md, "why msgspec").
 """
 
 from __future__ import annotations
