@@ -3,7 +3,6 @@ the page's address and the hand the page moves) and its construction, a ``Browse
 (``common.hal.browser``) on the simulated Omni's plant, with ``device.simulated``'s step,
 encoders, limits and stops and the scenario's friction, as the simulated backend has them."""
 
-
 from typing import Annotated, Any
 
 import msgspec

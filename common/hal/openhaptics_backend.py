@@ -2,7 +2,6 @@
 construction.  libHD's binding (``openhaptics``, ``hdapi``) is imported only when the backend
 is built, so a machine without OpenHaptics reads these settings all the same."""
 
-
 import math
 from typing import Annotated, Any, Literal
 

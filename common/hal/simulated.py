@@ -2,7 +2,6 @@
 construction, a ``SimulatedOmni`` hosting the scenario's environment (the operator on the
 master, the obstacles on the slave).  The simulator's modules are imported when it is built."""
 
-
 from typing import Annotated, Any
 
 import msgspec

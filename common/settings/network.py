@@ -6,8 +6,8 @@ models, duplicates, reordering, outages): one record, read once, turned into the
 line by ``delay_line()`` and into the summary by ``as_dict()``.
 """
 
-
 import ipaddress
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from typing import Annotated, Any, Literal
@@ -181,7 +181,7 @@ def _outage(origin: Origin, key: str, v: tuple[float, float] | str) -> tuple[flo
             start, duration = float(a), float(b)
         except ValueError:
             raise origin.error(key, f"must be [start_s, duration_s] or START:DURATION, got {v!r}") from None
-        if not (start >= 0 and duration >= 0 and abs(start) < float("inf") and abs(duration) < float("inf")):
+        if not (math.isfinite(start) and math.isfinite(duration) and start >= 0 and duration >= 0):
             raise origin.error(key, f"must be [start_s, duration_s] or START:DURATION, got {v!r}")
         return start, duration
     return float(v[0]), float(v[1])

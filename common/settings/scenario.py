@@ -1,7 +1,6 @@
 """Scenarios (config/scenarios/*.yaml): the operator's motion, the hand, the obstacles,
 the delay and the plants' model error, in SI units once read."""
 
-
 import math
 from dataclasses import dataclass
 from pathlib import Path

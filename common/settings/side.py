@@ -9,7 +9,6 @@ section is handed back raw (``extra``) and read by ``common.settings.network`` w
 daemon's flags laid over it.
 """
 
-
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
