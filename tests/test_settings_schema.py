@@ -85,6 +85,20 @@ def test_settings_are_frozen():
     for section in (cfg.model, cfg.device, convert({}, MasterFile, "x")):
         with pytest.raises(AttributeError):
             section.rate_hz = 1  # type: ignore[union-attr]
+    # nothing inside is a container a caller could change behind the frozen object's back
+    with pytest.raises(TypeError):
+        cfg.devices["simulated"] = None  # type: ignore[index]
+    with pytest.raises(TypeError):
+        cfg.extra["network"]["delay_ms"] = 5.0  # type: ignore[index]
+
+
+@pytest.mark.parametrize("network, field", [({"delay_ms": True}, "network.delay_ms"),
+                                            ({"bogus": 1}, "network.bogus")])
+def test_the_network_section_is_checked_when_a_config_is_loaded_from_python(network, field):
+    """(not only when a daemon reads it with its flags)"""
+    with pytest.raises(ConfigError) as e:
+        side_config_from_dict({"network": network}, "slave", source="<point>")
+    assert e.value.path == "<point>" and e.value.field == field
 
 
 @pytest.mark.parametrize("role", ["master", "slave"])

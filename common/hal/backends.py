@@ -21,7 +21,7 @@ paid only when a name outside this package is asked for.
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, Mapping
 
 from .device import Device, DeviceError, Vec3
 
@@ -53,7 +53,7 @@ class DeviceBackend:
     roles: tuple[str, ...] = ("master", "slave")
     """The sides it can be (``browser``: a master only)."""
 
-    def torque_limit(self, settings: Any, devices: dict[str, Any]) -> Vec3:
+    def torque_limit(self, settings: Any, devices: Mapping[str, Any]) -> Vec3:
         """The joints' torque limits in these settings, N*m (the gains are checked against
         them); ``devices``: every backend's settings, for one that runs on another's plant."""
         return settings.torque_limit

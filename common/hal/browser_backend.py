@@ -3,7 +3,7 @@ the page's address and the hand the page moves) and its construction, a ``Browse
 (``common.hal.browser``) on the simulated Omni's plant, with ``device.simulated``'s step,
 encoders, limits and stops and the scenario's friction, as the simulated backend has them."""
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Mapping
 
 import msgspec
 
@@ -38,7 +38,7 @@ class BrowserBackend(DeviceBackend):
     roles = ("master",)  # a person's hand drives it: nothing for a slave to follow
     settings_schema = BrowserSettings
 
-    def torque_limit(self, settings: BrowserSettings, devices: dict[str, Any]) -> Vec3:
+    def torque_limit(self, settings: BrowserSettings, devices: Mapping[str, Any]) -> Vec3:
         return devices["simulated"].torque_limit  # the plant's, device.simulated's
 
     def build(self, settings: BrowserSettings, side: Any, scenario: Any, t0: float) -> Device:

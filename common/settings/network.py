@@ -10,7 +10,7 @@ import ipaddress
 import math
 import os
 from dataclasses import asdict, dataclass, field
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Mapping
 
 from msgspec import Meta
 
@@ -187,7 +187,7 @@ def _outage(origin: Origin, key: str, v: tuple[float, float] | str) -> tuple[flo
     return float(v[0]), float(v[1])
 
 
-def read_net(data: dict[str, Any] | None, role: str, path: str, flags: dict[str, Any] | None = None,
+def read_net(data: Mapping[str, Any] | None, role: str, path: str, flags: dict[str, Any] | None = None,
              names: dict[str, str] | None = None) -> NetSettings:
     """The ``network`` section (``data``, from the file ``path``), with the command line's
     ``flags`` (keys of the section; None: not given) laid over it, checked; an error about a

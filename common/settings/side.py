@@ -10,8 +10,9 @@ daemon's flags laid over it.
 """
 
 from dataclasses import dataclass
+from types import MappingProxyType
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Mapping
 
 from msgspec import Meta, field
 
@@ -22,6 +23,7 @@ from ..hal.openhaptics_backend import OpenHapticsSettings
 from ..hal.simulated import SimDeviceSettings
 from ..model.dynamics import OmniParameters, PhantomOmni
 from .reader import ConfigError, load_yaml
+from .network import NETWORKS
 from .schema import Origin, Schema, convert, default_of, overlay
 
 ROLES = ("master", "slave")
@@ -165,11 +167,11 @@ class SideConfig:
     scheme: SchemeSettings
     model: ModelSettings
     backend: str
-    devices: dict[str, Any]
-    """Each registered backend's settings (``device.<name>``, its plug-in's schema), by name."""
+    devices: Mapping[str, Any]
+    """Each registered backend's settings (``device.<name>``, its plug-in's schema), by name (read-only)."""
     clutch: ClutchSettings
-    extra: dict[str, dict[str, Any]]
-    """The sections handed back raw (``network``)."""
+    extra: Mapping[str, Mapping[str, Any]]
+    """The sections handed back as read, checked, read-only (``network``: common.settings.network)."""
 
     @property
     def device(self) -> Any:
@@ -259,6 +261,9 @@ def side_config_from_dict(data: dict[str, Any], role: str, *, source: str = "<se
     bw = top.estimator.bandwidth_hz
     if bw >= rate / 2:
         raise ConfigError(source, "estimator.bandwidth_hz", f"must be below half the rate ({rate / 2} Hz), got {bw}")
+    # the network section is read with the command line laid over it (common.settings.network);
+    # checked here too, so that a mapping or a file loaded from Python is held to its schema
+    convert(top.network, NETWORKS[role], source, "network")
     chosen, devices = _devices(top.device, role, source, backend)
     _check_gains(source, top.model.build(), ctl.kp, ctl.kd,
                  backends.backend(chosen).torque_limit(devices[chosen], devices))
@@ -267,8 +272,8 @@ def side_config_from_dict(data: dict[str, Any], role: str, *, source: str = "<se
     return SideConfig(role=role, path=source, rate_hz=rate, gains=Gains(ctl.kp, ctl.kd),
                       thresholds=Thresholds.degrees(*master.threshold_deg), estimator_bandwidth_hz=bw,
                       hold_damping=ctl.hold_damping, gravity_compensation=master.gravity_compensation,
-                      scheme=schemes, model=top.model, backend=chosen, devices=devices, clutch=_clutch(master),
-                      extra={"network": top.network})
+                      scheme=schemes, model=top.model, backend=chosen, devices=MappingProxyType(devices),
+                      clutch=_clutch(master), extra=MappingProxyType({"network": MappingProxyType(top.network)}))
 
 
 def default_threshold_deg() -> tuple[float, float, float]:
