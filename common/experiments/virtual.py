@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import struct
 import time
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ from ..core.delay import DelayLine
 from ..core.lockstep import Lockstep
 from ..model import compiled, kernels
 from ..core.protocol import Endpoint
+from ..core.wire import CRC_LEN, MAC_LEN, decode
+from ..core.side import MasterSide
 from ..settings.build import build_device, build_side
 from ..settings.network import read_net
 from ..settings.reader import ConfigError
@@ -51,11 +54,11 @@ class RunResult:
 EXTRA_COLUMNS = ("qd_m1", "qd_m2", "qd_m3", "qd_s1", "qd_s2", "qd_s3", "mode_m", "mode_s", "link_s", "faults_s")
 
 
-def _endpoint(cfg: SideConfig, delay_s: float) -> Endpoint:
+def _endpoint(cfg: SideConfig, delay_s: float, key: bytes | None = None, incarnation: int = 0) -> Endpoint:
     net = read_net(cfg.extra.get("network"), cfg.role, cfg.path)
-    return Endpoint(cfg.role, session=MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION,
+    return Endpoint(cfg.role, session=(MASTER_SESSION if cfg.role == "master" else SLAVE_SESSION) + incarnation,
                     link_timeout_s=net.link_timeout_ms / 1000.0, max_age_s=delay_s + 0.05,
-                    hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code)
+                    hello_interval_s=net.hello_interval_ms / 1000.0, scheme=cfg.scheme.code, key=key)
 
 
 def _append_struct(rows: bytearray, *values: float) -> None:
@@ -65,6 +68,24 @@ def _append_struct(rows: bytearray, *values: float) -> None:
 
 # a tick's trace row, appended in the loop (common/model/_tracefmt.c, else struct)
 append_row = kernels.tracefmt.append_row if kernels.tracefmt is not None else _append_struct
+
+
+def _gone_between(role: str, t_kill: float, t_back: float, old: Endpoint, tamper):
+    """``tamper`` with the ``role`` side gone from ``t_kill`` to ``t_back``: nothing is delivered
+    to it meanwhile, and nothing it sent from ``t_kill`` on (its session and send time, read
+    from the datagram) is ever delivered, although it still ticks until it is replaced."""
+    from_gone = "master->slave" if role == "master" else "slave->master"
+    trailer = MAC_LEN if old.key is not None else CRC_LEN
+
+    def gone(way: str, data: bytes, t: float):
+        if way == from_gone:
+            d = decode(data[:-trailer])
+            if not isinstance(d, str) and d[1] == old.session and d[4] >= t_kill:
+                return None
+        elif t_kill <= t < t_back:
+            return None
+        return data if tamper is None else tamper(way, data, t)
+    return gone
 
 
 def _hand_on(on_rows, rows: bytearray, start: int) -> None:
@@ -79,7 +100,7 @@ def _hand_on(on_rows, rows: bytearray, start: int) -> None:
 def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfig,
                 delay_ms: float | None = None, progress: bool = False, extra: bool = False,
                 jitter_ms: float = 0.0, loss: float = 0.0, seed: int = 0, probe=None, on_rows=None,
-                tamper=None, on_end=None, stop=None) -> RunResult:
+                tamper=None, on_end=None, stop=None, keys=None, restart=None) -> RunResult:
     """``extra``: also keep, per tick, what an MCAP recording needs beyond the trace
     (``RunResult.extra``, ``EXTRA_COLUMNS``).  ``jitter_ms``, ``loss``, ``seed``: the delay
     lines' jitter (uniform 0..J, without reordering) and independent loss, each way.
@@ -94,7 +115,15 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     bytes, and returns what is handed to the receiving side (changed or not), or None to drop it.
     ``stop()``: asked after every span of ticks (4096, 2.6 s simulated at 1600 Hz); True ends
     the run there, cut short (a Ctrl-C): the result is that of the ticks made, its summary
-    saying ``interrupted: true`` with the simulated and wall time reached."""
+    saying ``interrupted: true`` with the simulated and wall time reached.
+    ``keys``: ``(master_key, slave_key)``, each bytes or None: the endpoints seal with an
+    HMAC under their key instead of a CRC (the fault tests give the two sides different keys).
+    ``restart``: ``(role, t_kill, t_back)``, the fault tests' restarted daemon: from ``t_kill``
+    nothing reaches that side or comes from it, as if its process were gone (it still ticks
+    its device: to the peer, only the silence shows), and at the first tick at or after
+    ``t_back`` a new side of that role takes its device, with a new session, a new core and
+    no handshake before (it says HELLO as a daemon just started does).  The summary's
+    counters are then the new side's."""
     if master_cfg.rate_hz != slave_cfg.rate_hz:
         raise ConfigError(slave_cfg.path, "rate_hz",
                           f"virtual mode runs both sides on one clock; master has {master_cfg.rate_hz}")
@@ -104,9 +133,11 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     n = int(round(scenario.duration_s * rate))
     quiet = logging.getLogger("teleop.virtual")
     quiet.setLevel(logging.WARNING)  # the sides' transitions are in the trace; faults still show
-    master = build_side(master_cfg, _endpoint(master_cfg, delay_s + jitter_ms / 1000.0), build_device(master_cfg, scenario),
+    max_age_s = delay_s + jitter_ms / 1000.0
+    mkey, skey = keys if keys is not None else (None, None)
+    master = build_side(master_cfg, _endpoint(master_cfg, max_age_s, mkey), build_device(master_cfg, scenario),
                         quiet.getChild("master"), script_start="first_tick")
-    slave = build_side(slave_cfg, _endpoint(slave_cfg, delay_s + jitter_ms / 1000.0), build_device(slave_cfg, scenario),
+    slave = build_side(slave_cfg, _endpoint(slave_cfg, max_age_s, skey), build_device(slave_cfg, scenario),
                        quiet.getChild("slave"))
     mdev, sdev = master.device, slave.device
     for dev in (mdev, sdev):
@@ -132,8 +163,12 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
     # or a clutch schedule), the device the layer drives
     from ..hal.clutch import ClutchLayer
     mtruth = mdev.inner if isinstance(mdev, ClutchLayer) else mdev
+    back = n  # the tick of a restart (none: past the end)
+    if restart is not None:
+        role, t_kill, t_back = restart
+        back = max(0, math.ceil(t_back * rate - 1e-9))
+        tamper = _gone_between(role, t_kill, back * dt, (master if role == "master" else slave).endpoint, tamper)
     lock = Lockstep(master, slave, mtruth, sdev, m2s, s2m, dt, tamper)
-    mcore, score = master.core, slave.core
     # the loop makes no reference cycles: its garbage goes by reference counting, and the
     # cyclic collector, run every 2000 allocations or so, would only walk the live objects.
     # Off for the loop (the cycles of the set-up wait for the next collection); on again after.
@@ -146,6 +181,18 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         planned = n
         for i0 in range(0, n, span):
             i1 = min(n, i0 + span)
+            if i0 < back < i1:  # the restart's tick starts a span: the loop reads the sides at a span's start
+                lock.run(i0, back, rows, append_row, xrows)
+                i0 = back
+            if i0 == back:
+                key = mkey if role == "master" else skey
+                cfg = master_cfg if role == "master" else slave_cfg
+                new = build_side(cfg, _endpoint(cfg, max_age_s, key, incarnation=1), mdev if role == "master" else sdev,
+                                 quiet.getChild(role), script_start="first_tick")
+                if isinstance(new, MasterSide):
+                    master = lock.master = new
+                else:
+                    slave = lock.slave = new
             lock.run(i0, i1, rows, append_row, xrows)
             if probe is not None:
                 probe(i0 * dt, master, slave)
@@ -186,10 +233,14 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
         "contact_quality": contact_quality(rec, scenario.obstacles, max(slave_cfg.simulated.torque_limit)),
         "scheme": {"name": master_cfg.scheme.name, "jitter_ms": jitter_ms, "loss": loss,
                    **scheme_metrics(rec, master_cfg.model.build().params.k, delay_s, scenario.startup_s)},
-        "master_stale": mcore.stale, "slave_stale": score.stale, "physics_step": sdev.kernel,
+        "master_stale": master.core.stale, "slave_stale": slave.core.stale, "physics_step": sdev.kernel,
         "loop_modules": compiled.status(),
         "wire": {"master_tx": mc.tx, "master_rx_accepted": mc.rx_accepted, "master_rx_rejected": mc.rx_rejected,
                  "slave_tx": sc.tx, "slave_rx_accepted": sc.rx_accepted, "slave_rx_rejected": sc.rx_rejected,
+                 "master_rejected_by_reason": dict(mc.rejected_by_reason),
+                 "slave_rejected_by_reason": dict(sc.rejected_by_reason),
+                 "master_peer_restarts": mc.peer_restarts, "slave_peer_restarts": sc.peer_restarts,
+                 "master_link_downs": master.link_downs, "slave_link_downs": slave.link_downs,
                  "datagrams_per_tick": round((mc.rx + sc.rx) / n, 4) if n else 0.0},
     })
     for dev in (mdev, sdev):
