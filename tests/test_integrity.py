@@ -3,7 +3,8 @@
 The daemons run as real processes through a relay (tests/daemons.py) that rewrites or
 corrupts what crosses, as a peer written from docs/protocol.md, a buggy one, or a noisy
 link would.  Without a key: the CRC catches corruption, the plausibility bounds catch what
-a rewriting relay re-checksums.
+a rewriting relay re-checksums.  One real run shows it on real sockets and clocks; the
+properties themselves, exact and one fault at a time, are tests/test_faults_virtual.py's.
 """
 
 import random
@@ -20,7 +21,7 @@ from daemons import ROOT, Relay, column, free_udp_port, start, start_pair_throug
 pytestmark = pytest.mark.integration
 
 FREE = "config/scenarios/free.yaml"
-PAPER = "config/scenarios/paper.yaml"
+CONTACT = "tests/scenarios/contact_short.yaml"
 
 
 def reseal(body: bytes) -> bytes:
@@ -102,63 +103,52 @@ def _within_stops(path):
         assert lim.elbow_lower + margin < q3 - q2 < lim.elbow_upper - margin
 
 
-def test_one_absurd_position_is_refused_logged_and_moves_nothing(tmp_path):
-    tap = Rewrite(4000, lambda f: f.__setitem__(7, 1e306))  # 2.5 s of states in
-    ms, ss = _run_through(tmp_path, tap)
-    assert tap.done
-    assert ss["rejected_by_reason"] == {"implausible_position": 1}
-    assert ss["faults"] == 0 and ms["faults"] == 0
-    assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
-    log = (tmp_path / "slave.log").read_text()
-    assert "WARNING refused 1 datagram(s): implausible_position" in log
-    _within_stops(tmp_path / "slave.csv")
-    assert set(column(tmp_path / "slave.csv", "faults")) == {0.0}
+class Noisy:
+    """1 % of the datagrams both ways with 1 to 3 bytes replaced at random (a noisy link), and
+    two STATEs rewritten and re-checksummed (a relay or a buggy peer): one with an absurd
+    position, one with its seq pushed 65000 ahead."""
 
+    def __init__(self) -> None:
+        self.rng = random.Random(4)
+        self.corrupted = 0
+        self.absurd = Rewrite(1600, lambda f: f.__setitem__(7, 1e306))  # 1 s of states in
+        self.jump = Rewrite(3200, lambda f: f.__setitem__(4, f[4] + 65000))
 
-def test_a_seq_pushed_65000_ahead_does_not_stall_the_link(tmp_path):
-    tap = Rewrite(1600, lambda f: f.__setitem__(4, f[4] + 65000))
-    ms, ss = _run_through(tmp_path, tap, seconds="10")
-    # (a genuine datagram held past its age by a stall of this machine is refused too_old:
-    # not what this test is about)
-    assert tap.done and {k: v for k, v in ss["rejected_by_reason"].items() if k != "too_old"} == {"seq_jump": 1}
-    modes = column(tmp_path / "slave.csv", "mode")
-    link = column(tmp_path / "slave.csv", "link_ok")
-    # the run while the master runs: up to its BYE (the slave, started first, holds after it)
-    end = max(i for i, k in enumerate(link) if k == 1.0) + 1
-    modes, link = modes[:end], link[:end]
-    assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]
-    # every link down is a stall of this machine (above): the half second of hold and resume
-    # after each is the stall's, not the seq jump's, and is left out of the tracking count
-    t = column(tmp_path / "slave.csv", "t")[:end]
-    downs = [t[i] for i in range(1, end) if link[i - 1] == 1.0 and link[i] == 0.0]
-    kept = [i for i in range(end) if not any(d <= t[i] < d + 0.5 for d in downs)]
-    not_tracking = sum(1 for i in kept if modes[i] in (1.0, 2.0)) / len(kept)  # the start-up rendezvous included
-    assert not_tracking < 0.10 and sum(link[i] for i in kept) > 0.8 * len(kept)
-
-
-def test_one_percent_corruption_both_ways_never_reaches_a_device(tmp_path):
-    rng = random.Random(4)
-    corrupted = {"n": 0}
-
-    def corrupt(direction, data):
+    def __call__(self, direction, data):
+        rewritten = self.jump(direction, self.absurd(direction, data))
+        if rewritten is not data:
+            return rewritten
+        rng = self.rng
         if rng.random() < 0.01:
             b = bytearray(data)
             for _ in range(rng.randint(1, 3)):
                 b[rng.randrange(len(b))] = rng.randrange(256)
-            corrupted["n"] += 1
+            self.corrupted += 1
             return bytes(b)
         return data
 
-    ms, ss = _run_through(tmp_path, corrupt, seconds="20", scenario=PAPER)
-    assert corrupted["n"] > 300
-    refused = sum(ss["rejected_by_reason"].values()) + sum(ms["rejected_by_reason"].values())
-    assert refused >= 0.95 * corrupted["n"]  # the rest: a byte replaced by itself
-    for r in (ss, ms):  # what corruption gives, and what a stall of this machine gives a genuine datagram
-        assert set(r["rejected_by_reason"]) <= {"integrity", "shape", "size", "version", "too_old"}, \
-            r["rejected_by_reason"]
+
+def test_corruption_and_rewritten_states_on_a_real_link_are_refused_counted_and_move_nothing(tmp_path):
+    # the real daemons' smoke test of what tests/test_faults_virtual.py shows exactly in
+    # virtual time: the same checks on real sockets and clocks, with margins for this machine
+    tap = Noisy()
+    ms, ss = _run_through(tmp_path, tap, seconds="5", scenario=CONTACT)
+    assert tap.absurd.done and tap.jump.done and tap.corrupted > 80
+    reasons = dict(ss["rejected_by_reason"])
+    for k, v in ms["rejected_by_reason"].items():
+        reasons[k] = reasons.get(k, 0) + v
+    assert reasons.pop("implausible_position") == 1 and reasons.pop("seq_jump") == 1
+    # what corruption gives, and what a stall of this machine gives a genuine datagram (too_old)
+    assert set(reasons) <= {"integrity", "shape", "size", "version", "too_old"}, reasons
+    assert sum(v for k, v in reasons.items() if k != "too_old") >= 0.95 * tap.corrupted  # the rest: a byte replaced by itself
+    assert ss["faults"] == 0 and ms["faults"] == 0
+    log = (tmp_path / "slave.log").read_text()
+    assert "WARNING refused 1 datagram(s): implausible_position" in log
+    assert not _link_downs_without_a_stall(tmp_path), ss["link_downs"]  # the seq jump stalled nothing
     tau = [abs(x) for j in (1, 2, 3) for x in column(tmp_path / "slave.csv", f"tau_s{j}")]
     assert max(tau) < 0.30
-    assert ss["faults"] == 0 and ms["faults"] == 0
+    assert set(column(tmp_path / "slave.csv", "faults")) == {0.0}
+    assert min(column(tmp_path / "master.csv", "tau_h1")) < -0.02  # the wall was felt through the noise
     _within_stops(tmp_path / "slave.csv")
 
 
