@@ -1,5 +1,11 @@
-"""Faults against the real daemons: lossy links, outages, a killed master, floods, wrong keys, replays."""
+"""Faults against the real daemons: lossy links, outages, a killed master, floods, wrong keys, replays.
 
+Real processes, sockets and clocks: the smoke tests, one or two per fault class, with margins
+for this machine's stalls.  The properties themselves (how soon the watchdog trips, the
+hold, the ramp, the new session taken, nothing of a wrong key reaching the slave) are
+asserted exactly in virtual time by tests/test_faults_virtual.py."""
+
+import json
 import math
 import os
 import signal
@@ -49,6 +55,20 @@ def wait_until_tracking(out, timeout=60.0):
     raise TimeoutError("the slave never tracked")
 
 
+def wait_for_status(path, pred, timeout=60.0):
+    """The daemon's status file once ``pred(record)`` holds for it (a TimeoutError if never)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):  # not written yet (it is replaced whole: never half)
+            record = None
+        if record is not None and pred(record):
+            return record
+        time.sleep(0.05)
+    raise TimeoutError(f"{path}: never as waited for")
+
+
 def first_time(path, name, pred, after=-math.inf):
     header, rows = read_csv(path)
     it, ic = header.index("t"), header.index(name)
@@ -64,8 +84,8 @@ def first_time(path, name, pred, after=-math.inf):
 ], ids=["loss50-jitter-reorder-dup", "bursts"])
 def test_lossy_links_never_crash_and_every_datagram_is_counted(tmp_path, faults):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4", *faults)
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4", *faults)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5", *faults)
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5", *faults)
     assert wait(m, 40) == 0 and wait(s, 40) == 0
     for role, names in (("master", ("tau_h1", "tau_h2", "tau_h3")), ("slave", ("tau_s1", "tau_s2", "tau_s3"))):
         sm = summary(tmp_path, role)
@@ -78,8 +98,8 @@ def test_lossy_links_never_crash_and_every_datagram_is_counted(tmp_path, faults)
 
 def test_an_outage_puts_the_slave_in_hold_within_the_watchdog_and_it_resumes(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "8")
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "8", "--outage", "2:2")
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "6")
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "6", "--outage", "2:1.5")
     assert wait(m, 40) == 0 and wait(s, 40) == 0
     header, rows = read_csv(tmp_path / "slave.csv")
     it, il, im, ia, i1 = (header.index(c) for c in ("t", "link_ok", "mode", "ref_age_ms", "tau_s1"))
@@ -93,7 +113,7 @@ def test_an_outage_puts_the_slave_in_hold_within_the_watchdog_and_it_resumes(tmp
             k0 = None
     assert downs, "the link never went down"
     length, k_down, k_up = max(downs)
-    assert 1.5 < length < 2.6  # the 2 s outage
+    assert 1.0 < length < 2.1  # the 1.5 s outage
     t_down = rows[k_down][it]
     t_last_state = rows[k_down - 1][it] - rows[k_down - 1][ia] / 1000.0  # when the last state was sent
     # link down within the 25 ms watchdog; the margin is for a loaded CI machine's scheduling stalls
@@ -119,13 +139,13 @@ def test_master_killed_and_restarted_slave_holds_and_resumes_with_the_new_sessio
     s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "30")
     m = start("master", tmp_path, mport, sport, "--scenario", FREE)
     wait_until_tracking(tmp_path)
-    time.sleep(2.0)
+    time.sleep(1.0)  # (tracking for a while: at least this long)
     m.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     m.wait()
-    time.sleep(1.5)
+    time.sleep(1.5)  # the slave holds meanwhile (at least this long)
     (tmp_path / "first_master.csv").write_bytes((tmp_path / "master.csv").read_bytes())
-    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4")
+    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3")
     assert wait(m2, 40) == 0
     s.send_signal(signal.SIGINT)
     assert wait(s, 40) == 0
@@ -158,12 +178,17 @@ def test_a_flood_of_junk_is_counted_while_the_loop_keeps_its_rate(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
     # no --duration: the daemons run until the flood is over and its queue read, whatever the
     # machine's speed (a fixed duration could end the slave with the flood still queued)
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE)
+    status = tmp_path / "slave.status"
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status))
     m = start("master", tmp_path, mport, sport, "--scenario", FREE)
     wait_until_tracking(tmp_path)  # (the slave's socket is open: nothing of the flood is sent into the void)
     flood = subprocess.run([sys.executable, "-c", FLOOD, str(sport), "100000"], timeout=60)
     assert flood.returncode == 0
-    time.sleep(1.0)  # the slave reads at least 64 datagrams a tick: a full queue is read within ~0.1 s
+    # what the flood left queued is read: the slave reads at least 64 datagrams a tick, a full
+    # queue within some 0.1 s; the status file (rewritten every second, so up to a second
+    # old) showing 2 s of ticks more than now shows a second of ticks made after the flood
+    ticks = wait_for_status(status, lambda st: True)["ticks"]
+    wait_for_status(status, lambda st: st["ticks"] >= ticks + 2 * 1600)
     for p in (s, m):
         p.send_signal(signal.SIGTERM)
     assert wait(m, 40) == 0 and wait(s, 40) == 0
@@ -185,20 +210,11 @@ def _hex_key(path, mode=0o600):
     return str(path)
 
 
-def _q_s(path):
-    return [column(path, f"q_s{j}") for j in (1, 2, 3)]
-
-
 def test_a_master_with_the_wrong_key_never_moves_the_slave(tmp_path):
     ka, kb = _hex_key(tmp_path / "a.key"), _hex_key(tmp_path / "b.key")
-    base = tmp_path / "alone"
-    base.mkdir()
     mport, sport = free_udp_port(), free_udp_port()
-    alone = start("slave", base, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", ka)
-    assert wait(alone, 30) == 0
-    mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", ka)
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", kb)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5", "--key-file", ka)
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5", "--key-file", kb)
     assert wait(m, 30) == 0 and wait(s, 30) == 0
     ss, ms = summary(tmp_path, "slave"), summary(tmp_path, "master")
     # each side refuses the other's HELLOs (10 a second), so neither is ever bound and the
@@ -206,10 +222,8 @@ def test_a_master_with_the_wrong_key_never_moves_the_slave(tmp_path):
     assert ss["rejected_by_reason"].get("mac", 0) >= 15 and ss["rx_accepted"] == 0
     assert ms["rejected_by_reason"].get("mac", 0) >= 15 and ms["rx_accepted"] == 0
     assert set(column(tmp_path / "slave.csv", "link_ok")) == {0.0}
-    assert set(column(tmp_path / "slave.csv", "mode")) == {3.0}
-    a, b = _q_s(base / "slave.csv"), _q_s(tmp_path / "slave.csv")
-    n = min(len(a[0]), len(b[0]))
-    assert max(abs(x - y) for j in range(3) for x, y in zip(a[j][:n], b[j][:n])) < 0.02
+    assert set(column(tmp_path / "slave.csv", "mode")) == {3.0}  # waiting (a hold) throughout
+    # (that its position is, to the bit, that of a slave which heard nothing: test_faults_virtual)
 
 
 def test_a_replayed_session_never_moves_the_slave(tmp_path):
@@ -220,7 +234,7 @@ def test_a_replayed_session_never_moves_the_slave(tmp_path):
     recorded = []
     relay = Relay(free_udp_port(), free_udp_port(),
                   tap=lambda direction, data: recorded.append(data) or data if direction == "m2s" else data)
-    m0, s0 = start_pair_through(relay, rec_dir, "--scenario", FREE, "--duration", "3", "--key-file", key)
+    m0, s0 = start_pair_through(relay, rec_dir, "--scenario", FREE, "--duration", "2", "--key-file", key)
     try:
         assert wait(m0, 30) == 0 and wait(s0, 30) == 0
     finally:
@@ -229,7 +243,7 @@ def test_a_replayed_session_never_moves_the_slave(tmp_path):
     assert len(recorded) > 1000
     # replay it into a fresh slave, twice over
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3", "--key-file", key)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2", "--key-file", key)
     wait_for_log(tmp_path / "slave.log", "slave up: listening")  # its socket is open
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         for _ in range(2):
