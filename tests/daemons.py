@@ -59,6 +59,29 @@ def wait_for_file(path: Path, timeout: float = 10.0) -> None:
         time.sleep(0.05)
 
 
+def wait_for_log(path: Path, text: str, timeout: float = 60.0) -> None:
+    """Until ``text`` is in the file at ``path`` (a daemon's log)."""
+    deadline = time.monotonic() + timeout
+    while not (path.exists() and text in path.read_text()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{text!r} never in {path}")
+        time.sleep(0.1)
+
+
+def wait_for_status(path: Path, pred, timeout: float = 60.0) -> dict:
+    """The daemon's status file once ``pred(record)`` holds for it (a TimeoutError if never)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):  # not written yet (it is replaced whole: never half)
+            record = None
+        if record is not None and pred(record):
+            return record
+        time.sleep(0.05)
+    raise TimeoutError(f"{path}: never as waited for")
+
+
 class Relay:
     """A UDP relay between the two daemons on loopback: the master's peer is ``to_slave_port``,
     the slave's peer is ``to_master_port``.  ``tap(direction, data)`` ("m2s" or "s2m") sees

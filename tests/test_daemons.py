@@ -13,7 +13,7 @@ import time
 import msgpack
 import pytest
 
-from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait
+from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait, wait_for_log, wait_for_status
 
 pytestmark = pytest.mark.integration
 
@@ -68,10 +68,17 @@ def test_contact_on_the_slave_reaches_the_master(tmp_path):
 
 def test_either_start_order_and_the_safe_state_before_the_link(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4", host_peer="localhost")
-    time.sleep(1.5)
+    # the master alone for a second of its ticks (its status file says so), then the slave; the
+    # master runs until told to stop, the slave's run done (a fixed sleep and a fixed duration
+    # raced a loaded machine's start-up)
+    status = tmp_path / "master.status"
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status),
+              host_peer="localhost")
+    wait_for_status(status, lambda st: st["ticks"] >= 1600)
     s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5")
-    assert wait(s, 30) == 0 and wait(m, 30) == 0
+    assert wait(s, 60) == 0
+    m.send_signal(signal.SIGTERM)
+    assert wait(m, 30) == 0
     header, rows = read_csv(tmp_path / "master.csv")
     i_link, i_tau = header.index("link_ok"), header.index("tau_h1")
     before = [r for r in rows if r[i_link] == 0.0]
@@ -83,9 +90,10 @@ def test_either_start_order_and_the_safe_state_before_the_link(tmp_path):
 
 def test_sigterm_stops_both_within_a_second_with_complete_files(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE)
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE)
-    time.sleep(3.0)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(tmp_path / "slave.status"))
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(tmp_path / "master.status"))
+    for role in ("master", "slave"):  # both running, linked, for some 1000 ticks (not a fixed sleep: a slow start)
+        wait_for_status(tmp_path / f"{role}.status", lambda st: st["ticks"] >= 1100 and st["link"] == "up")
     t0 = time.monotonic()
     for p in (m, s):
         p.send_signal(signal.SIGTERM)
@@ -106,8 +114,9 @@ def test_sigterm_stops_both_within_a_second_with_complete_files(tmp_path):
 
 def test_bad_datagrams_are_counted_and_change_nothing(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3")
-    time.sleep(1.0)
+    status = tmp_path / "slave.status"
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status))
+    wait_for_log(tmp_path / "slave.log", "slave up: listening")  # its socket is open
     junk = [b"", b"\xc1", b"x" * 600, msgpack.packb([2, 2, 1, 1, 0.0, 0] + [0.0] * 9),
             msgpack.packb([1, 2, 1, 1, 0.0, 0] + [float("nan")] * 9), msgpack.packb([1, 3, 1, 1, 0.0, 0] + [0.0] * 10),
             msgpack.packb([1, 2, 1, 1, 0.0, 0] + [1e308] * 8), msgpack.packb({"q": [1, 2, 3]})]
@@ -116,6 +125,10 @@ def test_bad_datagrams_are_counted_and_change_nothing(tmp_path):
             for d in junk:
                 sock.sendto(d, ("127.0.0.1", sport))
             time.sleep(0.01)
+    # every one read before the stop: the status file (up to a second old) 2 s of ticks on
+    ticks = wait_for_status(status, lambda st: True)["ticks"]
+    wait_for_status(status, lambda st: st["ticks"] >= ticks + 2 * 1600)
+    s.send_signal(signal.SIGTERM)
     assert wait(s, 30) == 0
     sm = summary(tmp_path, "slave")
     assert sm["rx_rejected"] == sm["rx"] == 25 * len(junk)  # every one arrived and every one was refused

@@ -5,7 +5,6 @@ for this machine's stalls.  The properties themselves (how soon the watchdog tri
 hold, the ramp, the new session taken, nothing of a wrong key reaching the slave) are
 asserted exactly in virtual time by tests/test_faults_virtual.py."""
 
-import json
 import math
 import os
 import signal
@@ -18,7 +17,8 @@ import pytest
 
 pytestmark = pytest.mark.integration
 
-from daemons import ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait
+from daemons import (ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait,
+                     wait_for_log, wait_for_status)
 
 FREE = "config/scenarios/free.yaml"
 LIMIT = 0.35 + 1e-9
@@ -34,14 +34,6 @@ def torques_within_limits(path, names):
     return all(abs(r[i]) <= LIMIT and math.isfinite(r[i]) for r in rows for i in idx)
 
 
-def wait_for_log(path, text, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while not (path.exists() and text in path.read_text()):
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"{text!r} never in {path}")
-        time.sleep(0.1)
-
-
 def wait_until_tracking(out, timeout=60.0):
     """Until the slave's trace shows TRACKING: a start takes 0.5 s here, 5 s on a loaded machine."""
     deadline = time.monotonic() + timeout
@@ -53,20 +45,6 @@ def wait_until_tracking(out, timeout=60.0):
             pass
         time.sleep(0.2)
     raise TimeoutError("the slave never tracked")
-
-
-def wait_for_status(path, pred, timeout=60.0):
-    """The daemon's status file once ``pred(record)`` holds for it (a TimeoutError if never)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            record = json.loads(path.read_text())
-        except (OSError, ValueError):  # not written yet (it is replaced whole: never half)
-            record = None
-        if record is not None and pred(record):
-            return record
-        time.sleep(0.05)
-    raise TimeoutError(f"{path}: never as waited for")
 
 
 def first_time(path, name, pred, after=-math.inf):
