@@ -49,15 +49,28 @@ def test_figures_are_drawn_by_the_writer(tmp_path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
 
 
+# teleop-experiment whose loop, once it has handed its first rows to the writer, holds there
+# (as if descheduled): a kill then lands mid-run whatever the machine's speed (a scenario made
+# long enough raced it: a run ended before its kill)
+HELD_AFTER_THE_FIRST_ROWS = """
+import sys, time
+from common.experiments import cli, virtual
+run = virtual.run_virtual
+def held(*args, on_rows, **kw):
+    def rows_then_hold(chunk):
+        on_rows(chunk)
+        time.sleep(3600)
+    return run(*args, on_rows=rows_then_hold, **kw)
+virtual.run_virtual = held
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 def test_a_run_killed_midway_leaves_its_rows_in_a_partial_file_and_no_trace_csv(tmp_path):
-    # a run that cannot end before the kill: paper.yaml made an hour long (at some 50x real
-    # time, over a minute of work); the kill comes once the partial file shows progress
-    text = (ROOT / "config/scenarios/paper.yaml").read_text()
-    assert "\nduration_s: 45\n" in text
-    long_run = tmp_path / "paper_hour.yaml"
-    long_run.write_text(text.replace("\nduration_s: 45\n", "\nduration_s: 3600\n"))
     out = tmp_path / "run"
-    p = _cli(out, "--no-figures", scenario=str(long_run), wait=False)
+    p = subprocess.Popen([sys.executable, "-c", HELD_AFTER_THE_FIRST_ROWS, "--scenario", SHORT, "--mode", "virtual",
+                          "--out", str(out), "--quiet", "--no-figures"], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
     partial = out / "trace.csv.partial"
     t0 = time.monotonic()
     while time.monotonic() - t0 < 120 and (not partial.exists() or partial.stat().st_size < 200_000):
