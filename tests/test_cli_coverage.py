@@ -233,7 +233,8 @@ def test_the_experiment_study_and_plot_commands_with_every_flag(files, tmp_path)
     assert header[-8:] == ["tau_op1", "tau_op2", "tau_op3", "felt_op1", "felt_op2", "felt_op3", "op_state", "op_clock"]
     assert (tmp_path / "v.mcap").stat().st_size > 10000
     ports = f"{free_udp_port()},{free_udp_port()}"
-    r = run("teleop-experiment", ["--scenario", SHORT, "--mode", "realtime", "--ports", ports,
+    # realtime on the 2 s scenario of every key (contact_short's 5 s of real time proved no more)
+    r = run("teleop-experiment", ["--scenario", str(f["scenario"]), "--mode", "realtime", "--ports", ports,
                                   "--out", str(tmp_path / "rt"), "--record", str(tmp_path / "rt.mcap"),
                                   "--foxglove-port", str(free_tcp_port()), *cfgs],
             timeout=90)
