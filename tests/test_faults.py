@@ -76,9 +76,15 @@ def test_lossy_links_never_crash_and_every_datagram_is_counted(tmp_path, faults)
 
 def test_an_outage_puts_the_slave_in_hold_within_the_watchdog_and_it_resumes(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "6")
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "6", "--outage", "2:1.5")
-    assert wait(m, 40) == 0 and wait(s, 40) == 0
+    # the slave listening first, so that the link is up within the master's first ticks, its
+    # outage (from its own start) comes while the link is up however slow the starts; the slave
+    # runs until the master is done, whenever that is
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE)
+    wait_for_log(tmp_path / "slave.log", "slave up: listening")
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4.5", "--outage", "1:1.5")
+    assert wait(m, 40) == 0
+    s.send_signal(signal.SIGTERM)
+    assert wait(s, 40) == 0
     header, rows = read_csv(tmp_path / "slave.csv")
     it, il, im, ia, i1 = (header.index(c) for c in ("t", "link_ok", "mode", "ref_age_ms", "tau_s1"))
     # the outage is the longest stretch without link (a loaded machine may add short ones)
