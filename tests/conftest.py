@@ -7,7 +7,8 @@ all but ``bench``; ``make test-fast`` the unit tier; ``make test-bench`` the ben
 Hypothesis profiles: ``default`` (few examples: a property test that names its own count,
 ``@settings(max_examples=3000)``, runs a thirtieth of it, at least 25), and ``thorough``
 (every test its own count, at least 500), chosen with ``TELEOP_HYPOTHESIS=thorough``
-(``make test-thorough``, which CI runs after ``make test``)."""
+(``make test-thorough``, which CI runs after ``make test``).  A test that draws its own
+random cases scales its count the same way, with ``examples(n)``."""
 
 import os
 import sys
@@ -30,8 +31,10 @@ if str(ROOT) not in sys.path:
 os.chdir(ROOT)  # config paths in the tests are relative to the project
 
 
-def _examples(named: int) -> int:
-    """How many examples a property test that names ``named`` runs under the profile."""
+def examples(named: int) -> int:
+    """How many examples a property test that names ``named`` runs under the profile; a
+    test that draws its own cases (not through hypothesis) asks it too
+    (``from conftest import examples``)."""
     if PROFILE == "thorough":
         return max(named, THOROUGH_FLOOR)
     return min(named, max(DEFAULT_FLOOR, named // DEFAULT_SHARE))
@@ -46,4 +49,4 @@ def pytest_collection_modifyitems(config, items):
         fn = getattr(item, "obj", None)
         own = getattr(fn, "_hypothesis_internal_use_settings", None)
         if own is not None and getattr(fn, "is_hypothesis_test", False):
-            fn._hypothesis_internal_use_settings = hypothesis_settings(own, max_examples=_examples(own.max_examples))
+            fn._hypothesis_internal_use_settings = hypothesis_settings(own, max_examples=examples(own.max_examples))

@@ -10,6 +10,7 @@ import pytest
 
 from common.experiments.trace import FORMATS, format_rows, format_rows_reference
 from common.model import kernels
+from conftest import examples
 
 pytestmark = [pytest.mark.unit,
               pytest.mark.skipif(kernels.tracefmt is None, reason="the C formatter was not built here (no C "
@@ -39,7 +40,7 @@ EDGES = [0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 0.5, 1.5, 2.5, -0.
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_every_number_is_what_pythons_percent_makes_of_it(form, seed):
-    x = np.concatenate([_doubles(seed, 20_000), EDGES])
+    x = np.concatenate([_doubles(seed, examples(20_000)), EDGES])  # (of each kind; all 20 000 when thorough)
     if form == "%d":  # "%d" % nan raises (below)
         x = x[np.isfinite(x)]
     got = kernels.tracefmt.format_rows(np.ascontiguousarray(x.reshape(-1, 1)), (form,)).decode().split("\n")
