@@ -188,7 +188,7 @@ def test_a_disk_that_fills_during_the_run_shows_as_lost_rows(tmp_path):
                       capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here (needs root): no disk to fill")
     try:
-        r = subprocess.run([sys.executable, "-m", "slave", "--duration", "4", "--record", str(mnt / "slave.csv"),
+        r = subprocess.run([sys.executable, "-m", "slave", "--duration", "2.5", "--record", str(mnt / "slave.csv"),
                             "--summary-json", str(tmp_path / "slave.json")], cwd=ROOT, capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 1, r.stderr  # a recording not made whole ends the daemon non-zero, said

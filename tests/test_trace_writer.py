@@ -41,14 +41,6 @@ def test_the_streamed_trace_is_byte_for_byte_the_one_write_trace_makes(tmp_path)
     assert sorted(p.name for p in (tmp_path / "cli").iterdir()) == ["summary.json", "trace.csv"]
 
 
-def test_figures_are_drawn_by_the_writer(tmp_path):
-    r = _cli(tmp_path / "run")
-    assert r.returncode == 0, r.stderr
-    for j in (1, 2, 3):
-        png = (tmp_path / "run" / f"joint{j}.png").read_bytes()
-        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
-
-
 # teleop-experiment whose loop, once it has handed its first rows to the writer, holds there
 # (as if descheduled): a kill then lands mid-run whatever the machine's speed (a scenario made
 # long enough raced it: a run ended before its kill)
@@ -208,7 +200,7 @@ def test_the_rows_go_by_shared_memory_and_a_writer_that_stands_still_never_holds
     assert (out / "trace.csv").read_bytes() == want
 
 
-def test_the_figures_drawn_beside_the_loop_are_those_a_process_of_their_own_draws(tmp_path):
+def test_the_figures_are_drawn_by_the_writer_beside_the_loop_as_a_process_of_their_own_draws_them(tmp_path):
     # the writer forks a process per figure after its warm-up; matplotlib's font objects cannot
     # be used across a fork (its font_manager says so), and figures that did use the warm-up's
     # failed with FT_Load_Glyph errors.  The figures must be, byte for byte, what a fresh
@@ -235,7 +227,9 @@ for j in (1, 2, 3):
     f = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert f.returncode == 0, f.stderr
     for j in (1, 2, 3):
-        assert (tmp_path / "run" / f"joint{j}.png").read_bytes() == (fresh / f"joint{j}.png").read_bytes(), j
+        png = (tmp_path / "run" / f"joint{j}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000  # drawn by the writer, a figure of a run
+        assert png == (fresh / f"joint{j}.png").read_bytes(), j
 
 
 @pytest.mark.parametrize("bad", [["--scenario", "nowhere.yaml"], ["--delay-ms", "-5"],
