@@ -152,16 +152,23 @@ def test_the_daemons_run_with_every_flag_and_every_key(files):
                                 "--outage", "1.0:0.01", "--link-timeout-ms", "100", "--max-age-ms", "200",
                                 "--key-file", str(f["key"]), "--cpu", str(min(os.sched_getaffinity(0))),
                                 "--rt-priority", "0", "--insecure", *common], tmp / "master.log")
-    # while they run, the healthcheck that compose uses says healthy
+    # while they run, the healthcheck that compose uses (python -m common.runtime.health) says
+    # healthy: its main called here, so that each look takes a millisecond, not an interpreter's
+    # start (two of those a look could outlast a loaded machine's short run)
+    import contextlib
+    import io
+
+    from common.runtime import health
     healthy = {}
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and len(healthy) < 2 and m.poll() is None:
         for role in ("master", "slave"):
-            r = subprocess.run([sys.executable, "-m", "common.runtime.health", str(tmp / f"{role}.status")],
-                               cwd=ROOT, capture_output=True, text=True)
-            if r.returncode == 0:
-                healthy[role] = r.stdout
-        time.sleep(0.2)
+            said = io.StringIO()
+            with contextlib.redirect_stdout(said):
+                code = health.main([str(tmp / f"{role}.status")])
+            if code == 0:
+                healthy[role] = said.getvalue()
+        time.sleep(0.05)
     assert m.wait(30) == 0 and s.wait(30) == 0, (tmp / "master.log").read_text()[-2000:]
     assert set(healthy) == {"master", "slave"}
     for role in ("master", "slave"):
