@@ -82,6 +82,14 @@ def wait_for_status(path: Path, pred, timeout: float = 60.0) -> dict:
     raise TimeoutError(f"{path}: never as waited for")
 
 
+def wait_for_ticks_from_now(path: Path, rate_hz: float = 1600.0) -> None:
+    """Until the daemon whose status file is ``path`` has ticked a second after this call: what
+    was queued for it now has been read.  The file is rewritten every second, so up to a
+    second old: it must show two seconds of ticks more than it shows now."""
+    ticks = wait_for_status(path, lambda st: True)["ticks"]
+    wait_for_status(path, lambda st: st["ticks"] >= ticks + 2 * rate_hz)
+
+
 class Relay:
     """A UDP relay between the two daemons on loopback: the master's peer is ``to_slave_port``,
     the slave's peer is ``to_master_port``.  ``tap(direction, data)`` ("m2s" or "s2m") sees

@@ -13,7 +13,8 @@ import time
 import msgpack
 import pytest
 
-from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait, wait_for_log, wait_for_status
+from daemons import (ROOT, column, free_udp_port, read_csv, start, summary, wait, wait_for_log, wait_for_status,
+                     wait_for_ticks_from_now)
 
 pytestmark = pytest.mark.integration
 
@@ -75,7 +76,7 @@ def test_either_start_order_and_the_safe_state_before_the_link(tmp_path):
     m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status),
               host_peer="localhost")
     wait_for_status(status, lambda st: st["ticks"] >= 1600)
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5")
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "1.5")
     assert wait(s, 60) == 0
     m.send_signal(signal.SIGTERM)
     assert wait(m, 30) == 0
@@ -125,9 +126,7 @@ def test_bad_datagrams_are_counted_and_change_nothing(tmp_path):
             for d in junk:
                 sock.sendto(d, ("127.0.0.1", sport))
             time.sleep(0.01)
-    # every one read before the stop: the status file (up to a second old) 2 s of ticks on
-    ticks = wait_for_status(status, lambda st: True)["ticks"]
-    wait_for_status(status, lambda st: st["ticks"] >= ticks + 2 * 1600)
+    wait_for_ticks_from_now(status)  # every one read before the stop
     s.send_signal(signal.SIGTERM)
     assert wait(s, 30) == 0
     sm = summary(tmp_path, "slave")

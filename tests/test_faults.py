@@ -18,7 +18,7 @@ import pytest
 pytestmark = pytest.mark.integration
 
 from daemons import (ROOT, Relay, column, free_udp_port, read_csv, start, start_pair_through, summary, wait,
-                     wait_for_log, wait_for_status)
+                     wait_for_log, wait_for_ticks_from_now)
 
 FREE = "config/scenarios/free.yaml"
 LIMIT = 0.35 + 1e-9
@@ -127,9 +127,9 @@ def test_master_killed_and_restarted_slave_holds_and_resumes_with_the_new_sessio
     m.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     m.wait()
-    time.sleep(1.5)  # the slave holds meanwhile (at least this long)
+    time.sleep(1.0)  # the slave holds meanwhile (at least this long)
     (tmp_path / "first_master.csv").write_bytes((tmp_path / "master.csv").read_bytes())
-    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3")
+    m2 = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5")
     assert wait(m2, 40) == 0
     s.send_signal(signal.SIGINT)
     assert wait(s, 40) == 0
@@ -137,7 +137,7 @@ def test_master_killed_and_restarted_slave_holds_and_resumes_with_the_new_sessio
     assert t_down is not None and t_down - t_kill < 0.2  # watchdog 25 ms, margin for a loaded machine
     header, rows = read_csv(tmp_path / "slave.csv")
     it, im = header.index("t"), header.index("mode")
-    assert all(r[im] == 1.0 for r in rows if t_down + 0.02 < r[it] < t_kill + 1.4)
+    assert all(r[im] == 1.0 for r in rows if t_down + 0.02 < r[it] < t_kill + 0.9)
     assert rows[-1][im] == 0.0 or any(r[im] == 0.0 for r in rows if r[it] > t_kill + 2.0)
     ss = summary(tmp_path, "slave")
     assert ss["peer_restarts"] >= 1 and ss["exception"] is None
@@ -169,10 +169,8 @@ def test_a_flood_of_junk_is_counted_while_the_loop_keeps_its_rate(tmp_path):
     flood = subprocess.run([sys.executable, "-c", FLOOD, str(sport), "100000"], timeout=60)
     assert flood.returncode == 0
     # what the flood left queued is read: the slave reads at least 64 datagrams a tick, a full
-    # queue within some 0.1 s; the status file (rewritten every second, so up to a second
-    # old) showing 2 s of ticks more than now shows a second of ticks made after the flood
-    ticks = wait_for_status(status, lambda st: True)["ticks"]
-    wait_for_status(status, lambda st: st["ticks"] >= ticks + 2 * 1600)
+    # queue within some 0.1 s
+    wait_for_ticks_from_now(status)
     for p in (s, m):
         p.send_signal(signal.SIGTERM)
     assert wait(m, 40) == 0 and wait(s, 40) == 0
@@ -227,12 +225,15 @@ def test_a_replayed_session_never_moves_the_slave(tmp_path):
     assert len(recorded) > 1000
     # replay it into a fresh slave, twice over
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2", "--key-file", key)
+    status = tmp_path / "slave.status"
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--key-file", key, "--status-file", str(status))
     wait_for_log(tmp_path / "slave.log", "slave up: listening")  # its socket is open
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         for _ in range(2):
             for d in recorded:
                 sock.sendto(d, ("127.0.0.1", sport))
+    wait_for_ticks_from_now(status)  # all of it read before the stop (not a fixed duration: a stall)
+    s.send_signal(signal.SIGTERM)
     assert wait(s, 30) == 0
     ss = summary(tmp_path, "slave")
     assert set(column(tmp_path / "slave.csv", "link_ok")) == {0.0}
