@@ -51,11 +51,15 @@ def test_pair_runs_at_rate_and_free_motion_gives_no_feedback(tmp_path, delay):
     assert statistics.median(ages) == pytest.approx(delay, abs=3.0)
     tau = [column(tmp_path / "master.csv", f"tau_h{j}") for j in (1, 2, 3)]
     assert all(x == 0.0 for col in tau for x in col)
-    link = column(tmp_path / "master.csv", "link_ok")
     # up once data flows (docs/protocol.md): the sessions bind in one delay, the first STATE takes another, the
-    # first ERRORS a third; then up to the end, less the moment the slave stops first
-    expected_up_s = 4.0 - 3 * delay / 1000.0 - 0.5
-    assert sum(link) > 0.9 * expected_up_s / 4.0 * len(link)
+    # first ERRORS a third; then while both run (the traces' t is the host's one monotonic clock: however far
+    # apart the two processes started, which a fixed allowance raced)
+    t_m, link = column(tmp_path / "master.csv", "t"), column(tmp_path / "master.csv", "link_ok")
+    t_s = column(tmp_path / "slave.csv", "t")
+    lo, hi = max(t_m[0], t_s[0]), min(t_m[-1], t_s[-1])
+    both = [k for t, k in zip(t_m, link) if lo <= t <= hi]
+    expected_up_s = (hi - lo) - 3 * delay / 1000.0
+    assert expected_up_s > 1.0 and sum(both) > 0.9 * expected_up_s / (hi - lo) * len(both)
 
 
 def test_contact_on_the_slave_reaches_the_master(tmp_path):
