@@ -59,6 +59,37 @@ def wait_for_file(path: Path, timeout: float = 10.0) -> None:
         time.sleep(0.05)
 
 
+def wait_for_log(path: Path, text: str, timeout: float = 60.0) -> None:
+    """Until ``text`` is in the file at ``path`` (a daemon's log)."""
+    deadline = time.monotonic() + timeout
+    while not (path.exists() and text in path.read_text()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{text!r} never in {path}")
+        time.sleep(0.1)
+
+
+def wait_for_status(path: Path, pred, timeout: float = 60.0) -> dict:
+    """The daemon's status file once ``pred(record)`` holds for it (a TimeoutError if never)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):  # not written yet (it is replaced whole: never half)
+            record = None
+        if record is not None and pred(record):
+            return record
+        time.sleep(0.05)
+    raise TimeoutError(f"{path}: never as waited for")
+
+
+def wait_for_ticks_from_now(path: Path, rate_hz: float = 1600.0) -> None:
+    """Until the daemon whose status file is ``path`` has ticked a second after this call: what
+    was queued for it now has been read.  The file is rewritten every second, so up to a
+    second old: it must show two seconds of ticks more than it shows now."""
+    ticks = wait_for_status(path, lambda st: True)["ticks"]
+    wait_for_status(path, lambda st: st["ticks"] >= ticks + 2 * rate_hz)
+
+
 class Relay:
     """A UDP relay between the two daemons on loopback: the master's peer is ``to_slave_port``,
     the slave's peer is ``to_master_port``.  ``tap(direction, data)`` ("m2s" or "s2m") sees

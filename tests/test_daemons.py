@@ -13,7 +13,8 @@ import time
 import msgpack
 import pytest
 
-from daemons import ROOT, column, free_udp_port, read_csv, start, summary, wait
+from daemons import (ROOT, column, free_udp_port, read_csv, start, summary, wait, wait_for_log, wait_for_status,
+                     wait_for_ticks_from_now)
 
 pytestmark = pytest.mark.integration
 
@@ -50,11 +51,15 @@ def test_pair_runs_at_rate_and_free_motion_gives_no_feedback(tmp_path, delay):
     assert statistics.median(ages) == pytest.approx(delay, abs=3.0)
     tau = [column(tmp_path / "master.csv", f"tau_h{j}") for j in (1, 2, 3)]
     assert all(x == 0.0 for col in tau for x in col)
-    link = column(tmp_path / "master.csv", "link_ok")
     # up once data flows (docs/protocol.md): the sessions bind in one delay, the first STATE takes another, the
-    # first ERRORS a third; then up to the end, less the moment the slave stops first
-    expected_up_s = 4.0 - 3 * delay / 1000.0 - 0.5
-    assert sum(link) > 0.9 * expected_up_s / 4.0 * len(link)
+    # first ERRORS a third; then while both run (the traces' t is the host's one monotonic clock: however far
+    # apart the two processes started, which a fixed allowance raced)
+    t_m, link = column(tmp_path / "master.csv", "t"), column(tmp_path / "master.csv", "link_ok")
+    t_s = column(tmp_path / "slave.csv", "t")
+    lo, hi = max(t_m[0], t_s[0]), min(t_m[-1], t_s[-1])
+    both = [k for t, k in zip(t_m, link) if lo <= t <= hi]
+    expected_up_s = (hi - lo) - 3 * delay / 1000.0
+    assert expected_up_s > 1.0 and sum(both) > 0.9 * expected_up_s / (hi - lo) * len(both)
 
 
 def test_contact_on_the_slave_reaches_the_master(tmp_path):
@@ -68,10 +73,17 @@ def test_contact_on_the_slave_reaches_the_master(tmp_path):
 
 def test_either_start_order_and_the_safe_state_before_the_link(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4", host_peer="localhost")
-    time.sleep(1.5)
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "2.5")
-    assert wait(s, 30) == 0 and wait(m, 30) == 0
+    # the master alone for a second of its ticks (its status file says so), then the slave; the
+    # master runs until told to stop, the slave's run done (a fixed sleep and a fixed duration
+    # raced a loaded machine's start-up)
+    status = tmp_path / "master.status"
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status),
+              host_peer="localhost")
+    wait_for_status(status, lambda st: st["ticks"] >= 1600)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "1.5")
+    assert wait(s, 60) == 0
+    m.send_signal(signal.SIGTERM)
+    assert wait(m, 30) == 0
     header, rows = read_csv(tmp_path / "master.csv")
     i_link, i_tau = header.index("link_ok"), header.index("tau_h1")
     before = [r for r in rows if r[i_link] == 0.0]
@@ -83,9 +95,10 @@ def test_either_start_order_and_the_safe_state_before_the_link(tmp_path):
 
 def test_sigterm_stops_both_within_a_second_with_complete_files(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE)
-    m = start("master", tmp_path, mport, sport, "--scenario", FREE)
-    time.sleep(3.0)
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(tmp_path / "slave.status"))
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(tmp_path / "master.status"))
+    for role in ("master", "slave"):  # both running, linked, for some 1000 ticks (not a fixed sleep: a slow start)
+        wait_for_status(tmp_path / f"{role}.status", lambda st: st["ticks"] >= 1100 and st["link"] == "up")
     t0 = time.monotonic()
     for p in (m, s):
         p.send_signal(signal.SIGTERM)
@@ -106,8 +119,9 @@ def test_sigterm_stops_both_within_a_second_with_complete_files(tmp_path):
 
 def test_bad_datagrams_are_counted_and_change_nothing(tmp_path):
     mport, sport = free_udp_port(), free_udp_port()
-    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "3")
-    time.sleep(1.0)
+    status = tmp_path / "slave.status"
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--status-file", str(status))
+    wait_for_log(tmp_path / "slave.log", "slave up: listening")  # its socket is open
     junk = [b"", b"\xc1", b"x" * 600, msgpack.packb([2, 2, 1, 1, 0.0, 0] + [0.0] * 9),
             msgpack.packb([1, 2, 1, 1, 0.0, 0] + [float("nan")] * 9), msgpack.packb([1, 3, 1, 1, 0.0, 0] + [0.0] * 10),
             msgpack.packb([1, 2, 1, 1, 0.0, 0] + [1e308] * 8), msgpack.packb({"q": [1, 2, 3]})]
@@ -116,6 +130,8 @@ def test_bad_datagrams_are_counted_and_change_nothing(tmp_path):
             for d in junk:
                 sock.sendto(d, ("127.0.0.1", sport))
             time.sleep(0.01)
+    wait_for_ticks_from_now(status)  # every one read before the stop
+    s.send_signal(signal.SIGTERM)
     assert wait(s, 30) == 0
     sm = summary(tmp_path, "slave")
     assert sm["rx_rejected"] == sm["rx"] == 25 * len(junk)  # every one arrived and every one was refused
