@@ -88,19 +88,27 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m mypy
 
-# everything but the benchmarks (test-bench), after the static checks; the test files on
+# everything but the benchmarks (test-bench), and the static checks; the test files on
 # TEST_JOBS workers (pytest-xdist), each file whole on one (its module fixtures once): most
 # of the suite is daemons running in real time, which two workers overlap (6.5 min -> 3.5 here)
 TEST_JOBS ?= 2
-test: lint web chromium
-	$(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile
+# The static checks run beside the tests (the two workers leave a core idle a third of the
+# time: the daemons' tests wait in real time); their output is printed after the tests', and
+# either failing fails the target.
+test: $(STAMP) web chromium
+	@$(MAKE) --no-print-directory lint > $(VENV)/lint.log 2>&1 & lint=$$!; \
+	$(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
+	wait $$lint; lrc=$$?; echo "make test: static checks (make lint):"; cat $(VENV)/lint.log; \
+	[ $$lrc -eq 0 ] || echo "make test: the static checks failed"; \
+	[ $$rc -eq 0 ] && [ $$lrc -eq 0 ]
 
 test-fast: $(STAMP) web
 	$(PY) -m pytest -q -m unit
 
-# the property tests with many examples (tests/conftest.py's thorough profile); CI runs it
+# the property tests and the slow tests' own draws with many examples (tests/conftest.py's thorough
+# profile: hypothesis, and conftest.examples for the tests that draw their own cases); CI runs it
 test-thorough: $(STAMP)
-	TELEOP_HYPOTHESIS=thorough $(PY) -m pytest -q -m unit
+	TELEOP_HYPOTHESIS=thorough $(PY) -m pytest -q -m "unit or draws" -n $(TEST_JOBS)
 
 # the benchmark scripts run briefly (tests/test_bench.py): they work and write their JSON
 test-bench: $(STAMP)

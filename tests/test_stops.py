@@ -12,6 +12,7 @@ import random
 
 import numpy as np
 import pytest
+from conftest import examples
 
 from common.hal.sim.plant import SimulatedOmni
 from common.model import kernels
@@ -131,6 +132,7 @@ def _free_plant():
 
 
 @pytest.mark.slow
+@pytest.mark.draws
 @pytest.mark.parametrize("gravity", [False, True])
 @pytest.mark.parametrize("compiled", [True, False])
 def test_thrown_into_the_stops_the_simulated_device_never_gains_energy_at_a_hit(compiled, gravity):
@@ -140,7 +142,7 @@ def test_thrown_into_the_stops_the_simulated_device_never_gains_energy_at_a_hit(
     rng = np.random.default_rng(11)
     hits = 0
     worst = drift = 0.0  # the largest relative gain of a step with a hit, and of one without
-    throws = 400 if compiled else 60
+    throws = examples(400 if compiled else 60)  # all of them under TELEOP_HYPOTHESIS=thorough (CI)
     for _ in range(throws):
         q0 = (rng.uniform(-0.7, 0.7), rng.uniform(0.3, 1.2), 0.0)
         q0 = (q0[0], q0[1], q0[1] + rng.uniform(-0.6, 0.7))
@@ -168,7 +170,7 @@ def test_thrown_into_the_stops_the_simulated_device_never_gains_energy_at_a_hit(
     # energy at 8 rad/s): a step with a hit may show that drift (its other substep), never
     # more; the impact alone is exactly non-increasing (the test above, and the compiled
     # step equals the Python one through the stops: tests/test_sim.py)
-    assert hits > (2000 if compiled else 300)
+    assert hits > 5 * throws  # (a throw meets the stops some 8-10 times in its 1200 steps)
     assert worst <= max(1.5 * drift, 1e-6), (worst, drift)
 
 

@@ -6,6 +6,7 @@ import zlib
 
 import msgpack
 import pytest
+from conftest import examples
 from hypothesis import given, settings, strategies as st
 
 from common.core import datagram, wire
@@ -224,7 +225,7 @@ def test_without_a_key_a_random_corruption_is_caught_by_the_crc():
     import random
     rng = random.Random(1)
     accepted = 0
-    for n in range(20000):
+    for n in range(examples(20000)):  # all 20 000 under TELEOP_HYPOTHESIS=thorough (CI)
         m, s, states, _ = (M, S, STATES, ERRORS) if n else captured()
         data = bytearray(rng.choice(STATES))
         for _ in range(rng.randint(1, 3)):
