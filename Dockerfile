@@ -12,8 +12,11 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
 COPY common ./common
 COPY master ./master
 COPY slave ./slave
+# the shipped configs, which the wheel carries as package data (common/settings/config is a
+# link to them): a console script finds its defaults from any directory
+COPY config ./config
 RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels . \
-    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_plant', 'model/_wire', 'model/_tracefmt', 'core/_side__mypyc', 'model/_compiled.json')) else 'compiled kernels or loop modules missing from the wheel')"
+    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_plant', 'model/_wire', 'model/_tracefmt', 'core/_side__mypyc', 'model/_compiled.json', 'settings/config/master.yaml', 'settings/config/scenarios/paper.yaml')) else 'compiled kernels, loop modules or shipped configs missing from the wheel')"
 
 FROM python:3.11-slim
 WORKDIR /app
