@@ -1,8 +1,8 @@
 /* The Phantom Omni's model in C, once: M(q) and h = C(q, q')q' + N(q) of eqs 5-7 with the
  * arithmetic, in the same order, of common/model/dynamics.py (mass_and_bias, gravity3),
  * which is the reference; tests hold the compiled kernels equal to it bit for bit.
- * Shared by the compiled control kernels (_control.c) and the compiled plant (_plant.c),
- * both built with -ffp-contract=off so that no multiply-add is fused where Python rounds
+ * Used by the compiled plant (_plant.c; the control laws are compiled from their Python by
+ * mypyc), built with -ffp-contract=off so that no multiply-add is fused where Python rounds
  * twice.  Also here: the layout of the plant's flat parameter buffer, defined once and
  * exported to Python as _plant.LAYOUT, which builds the buffer from it. */
 #ifndef TELEOP_OMNI_H
