@@ -40,6 +40,15 @@ NOT_REFUSALS: Final = frozenset(("stale", "duplicate"))
 LOG_EVERY_S: Final = 1.0
 
 ZERO = (0.0, 0.0, 0.0)
+
+
+def _hand_columns(dev: Device) -> tuple[tuple[float, float, float], tuple[float, float, float, float, float]]:
+    """A master row's ground truth: the simulated operator's hand torque and what it felt
+    (``Device.truth``); zero and NaN on a device that knows none (hardware)."""
+    truth = dev.truth
+    if truth is None:
+        return ZERO, NO_OPERATOR
+    return truth.env_torque(), truth.operator_audit()
 NAN: Final = float("nan")
 
 NOT_STARTED: Final = 1e12  # a scenario time origin far in the future: the script stays at its first waypoint
@@ -301,9 +310,7 @@ class MasterSide(Side):
         script_t = now - self.script_started if self.script_started is not None else -1.0
         qd = core.last[1]
         dev = self.device
-        truth = dev.truth  # (a simulator's: the simulated operator's hand, on the master)
-        hand = truth.env_torque() if truth is not None else ZERO
-        op = truth.operator_audit() if truth is not None else NO_OPERATOR
+        hand, op = _hand_columns(dev)
         off = dev.clutch_offset
         return (q[0], q[1], q[2], e[0], e[1], e[2], applied[0], applied[1], applied[2], script_t,
                 state.seq, latest.answers if latest is not None else 0, int(core.mode), self.faults,
@@ -312,9 +319,7 @@ class MasterSide(Side):
 
     def _row_unreadable(self, q) -> tuple:
         dev = self.device
-        truth = dev.truth
-        hand = truth.env_torque() if truth is not None else ZERO
-        op = truth.operator_audit() if truth is not None else NO_OPERATOR
+        hand, op = _hand_columns(dev)
         off = dev.clutch_offset
         return (q[0], q[1], q[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, self.core.seq, 0, int(self.core.mode),
                 self.faults, NAN, NAN, NAN, self.core.observer.total(), hand[0], hand[1], hand[2],

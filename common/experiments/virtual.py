@@ -29,6 +29,7 @@ from ..core.delay import DelayLine
 from ..core.lockstep import Lockstep
 from ..model import compiled, kernels
 from ..core.protocol import Endpoint
+from ..core import datagram
 from ..core.wire import CRC_LEN, MAC_LEN, decode
 from ..core.side import MasterSide
 from ..settings.build import build_device, build_side
@@ -86,11 +87,12 @@ def _gone_between(role: str, t_kill: float, t_back: float, old: Endpoint, tamper
     from the datagram) is ever delivered, although it still ticks until it is replaced."""
     from_gone = "master->slave" if role == "master" else "slave->master"
     trailer = MAC_LEN if old.key is not None else CRC_LEN
+    session, t_send = datagram.HELLO.at("session"), datagram.HELLO.at("t_send")  # (the header's, every type's)
 
     def gone(way: str, data: bytes, t: float):
         if way == from_gone:
             d = decode(data[:-trailer])
-            if not isinstance(d, str) and d[1] == old.session and d[4] >= t_kill:
+            if not isinstance(d, str) and d[session] == old.session and d[t_send] >= t_kill:
                 return None
         elif t_kill <= t < t_back:
             return None
@@ -199,7 +201,7 @@ def run_virtual(scenario: Scenario, master_cfg: SideConfig, slave_cfg: SideConfi
                 cfg = master_cfg if role == "master" else slave_cfg
                 new = build_side(cfg, _endpoint(cfg, max_age_s, key, incarnation=1), mdev if role == "master" else sdev,
                                  quiet.getChild(role), script_start="first_tick")
-                if isinstance(new, MasterSide):
+                if isinstance(new, MasterSide):  # (for mypy: role says which)
                     master = lock.master = new
                 else:
                     slave = lock.slave = new
