@@ -57,11 +57,12 @@ $(ENV): pyproject.toml
 	touch $(ENV)
 
 # the modules mypyc compiles (common.model.compiled.MODULES, and their neighbours) and the C
-# kernels: an edit rebuilds in place what it changed, and nothing else.  mypyc compiles each
-# module to a C extension of its own and rewrites a generated C file only where its text
-# changed; build_ext compiles only a library older than its C (a one-line edit of one
-# module: about 15 s here, docs/performance.md).  Until then an edited module runs from its
-# source, with a warning.
+# kernels: an edit rebuilds in place what it changed, and nothing else.  mypyc compiles the
+# group to one shared library, one C file per module, and rewrites a generated C file only
+# where its text changed; setup.py's build_ext compiles only the C files newer than their
+# objects, on every core, and links the library again (a one-line edit of one module: some
+# 15 s here, docs/performance.md).  Until then an edited module runs from its source, with a
+# warning.
 COMPILED_SOURCES := $(wildcard common/core/*.py common/hal/sim/*.py) common/model/dynamics.py common/model/rows.py common/hal/device.py common/model/compiled.py
 C_SOURCES := common/model/_plant.c common/model/_wire.c common/model/_tracefmt.c common/model/omni.h common/hal/_hdservo.c
 
@@ -162,3 +163,4 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json web/node_modules $(WEB_VENDOR) omni_teleop.egg-info
 	find common -name '*.so' -delete
+	rm -f omni_teleop_loop__mypyc*.so

@@ -15,6 +15,7 @@ import hashlib
 import importlib.util
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from setuptools import Extension, setup
@@ -55,18 +56,20 @@ def mypyc_extensions() -> list[Extension]:
     modules = group.MODULES
     paths = [os.path.join(*m.split(".")) + ".py" for m in modules]
     MYPYC["digests"] = {m: hashlib.sha256((HERE / p).read_bytes()).hexdigest() for m, p in zip(modules, paths)}
-    # One extension (a shared library and its shim) per module: an edit recompiles the C of
-    # that module only (mypyc rewrites a generated C file only where its text changed, and
-    # build_ext compiles only a library older than its C).  The calls between the modules stay
-    # native (through each library's table of exported functions), not inlined: measured as
-    # fast as the one-library build (docs/performance.md).  No mypy cache (os.devnull): mypyc
-    # 2.4's incremental mode loses the layout of a cached module's classes (attributes of
-    # float type defined by a bitmap) and fails; without it mypy reads the group afresh, some
-    # seconds.
+    # One shared library for the group (compiled.LIBRARY), written as one C file per module
+    # (multi_file) beside a small shim extension per module.  mypyc rewrites a generated C
+    # file only where its text changed and BuildExt compiles only the files whose object is
+    # older (on every core): a one-line edit of one module recompiles that module's C and
+    # links the library again.  One library, not one per module: the calls between the
+    # modules stay inside it and its runtime is one copy (22 libraries ran the loop 10 %
+    # slower, docs/performance.md, session 13).  No mypy cache (os.devnull): mypyc's
+    # incremental mode has lost the layout of a cached module's classes (attributes of
+    # float type defined by a bitmap) and failed; without it mypy reads the group afresh,
+    # some seconds.
     # --config-file= : not pyproject.toml's [tool.mypy], which is make lint's check of the whole package
     exts = mypycify(["--config-file=", "--ignore-missing-imports", "--follow-imports=silent",
                      f"--cache-dir={os.devnull}"] + paths,
-                    opt_level="3", separate=[([p], group.library(m)) for m, p in zip(modules, paths)])
+                    opt_level="3", group_name=group.LIBRARY, multi_file=True)
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,
         # as in the kernels (bit-for-bit the arithmetic of the interpreted source)
@@ -85,12 +88,48 @@ class BuildExt(build_ext):
 
     failed: set[str] = set()
 
+    def finalize_options(self):
+        # every core, where no --parallel says otherwise: the wheel pip builds (the compose
+        # image's build stage) compiles its 26 extensions two at a time here, not one by one
+        if self.parallel is None:
+            self.parallel = os.cpu_count() or 1
+        super().finalize_options()
+
     def build_extension(self, ext):
+        compile_ = self.compiler.compile
+        if len(ext.sources) > 1:
+            self.compiler.compile = self._stale_objects_only(compile_)
         try:
             super().build_extension(ext)
         except Exception:
             self.failed.add(ext.name)
             raise
+        finally:
+            self.compiler.compile = compile_
+
+    def _stale_objects_only(self, compile_):
+        """The compiler's ``compile`` for an extension of many C files (mypyc's group library,
+        one file per module, and its runtime's): only the files whose object is older than the
+        file, than a header the extension depends on or than this setup.py (its flags), and
+        those on every core; the others' objects are linked as they are.  distutils compiles
+        every file of an extension once any changed (a one-line edit of one module compiled
+        all 40, about a minute here, against some 10 s for its own)."""
+        def compile(sources, output_dir=None, depends=None, **kwargs):
+            objects = self.compiler.object_filenames(sources, strip_dir=0, output_dir=output_dir or "")
+            inputs = [__file__, *(d for d in depends or () if os.path.exists(d))]
+            newest = max(os.path.getmtime(d) for d in inputs)
+
+            def stale(src, obj):
+                return not os.path.exists(obj) or os.path.getmtime(obj) < max(newest, os.path.getmtime(src))
+
+            todo = [src for src, obj in zip(sources, objects) if self.force or stale(src, obj)]
+            for obj in objects:  # (made before the threads, which would race to make them)
+                os.makedirs(os.path.dirname(obj) or ".", exist_ok=True)
+            with ThreadPoolExecutor(max(1, self.parallel or 1)) as pool:
+                for _ in pool.map(lambda src: compile_([src], output_dir=output_dir, depends=depends, **kwargs), todo):
+                    pass
+            return objects
+        return compile
 
     def run(self):
         super().run()

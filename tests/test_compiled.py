@@ -73,6 +73,8 @@ PROBE = ("import warnings, sys; warnings.simplefilter('always'); "  # any warnin
 def _copy_package(tmp_path: Path) -> Path:
     dst = tmp_path / "pkg"
     shutil.copytree(ROOT / "common", dst / "common", ignore=shutil.ignore_patterns("__pycache__"))
+    for lib in ROOT.glob(compiled.LIBRARY + "__mypyc*"):  # the group's library, beside the package
+        shutil.copy2(lib, dst / lib.name)
     return dst
 
 
@@ -131,14 +133,18 @@ def test_compiled_files_without_their_record_are_not_trusted(tmp_path):
 
 
 @needs_build
-def test_a_build_missing_an_extension_of_the_group_runs_the_source(tmp_path):
-    # the shim of each module imports its own shared library: without one, that module and
-    # (all or none) the rest of the group run from their source
+@pytest.mark.parametrize("missing", ["library", "shim"])
+def test_a_build_missing_an_extension_of_the_group_runs_the_source(tmp_path, missing):
+    # each module's shim imports the group's one shared library: without the library, or
+    # without one module's shim, that module and (all or none) the rest run from their source
     pkg = _copy_package(tmp_path)
-    libs = list((pkg / "common" / "core").glob("_delay__mypyc*"))
-    assert libs, "the build has no library of its own for common.core.delay"
-    for lib in libs:
-        lib.unlink()
+    if missing == "library":
+        files = list(pkg.glob(compiled.LIBRARY + "__mypyc.*"))
+    else:
+        files = list((pkg / "common" / "core").glob("delay.*.so"))
+    assert files, f"the build has no {missing} to remove"
+    for f in files:
+        f.unlink()
     r = _probe(pkg)
     assert r.returncode == 0, r.stderr
     delay_file, _, status = r.stdout.split("\n")[:3]

@@ -28,12 +28,12 @@ Preusche 2007 for the delayed two-port), >= 0 while passive.
 
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Final
 
 from ..model.dynamics import PhantomOmni
+from ..model.entry_points import entry_points, load
 from .control import MasterLaw, SlaveLaw, SlaveOutput
 from .messages import MasterState, SlaveErrors
 
@@ -318,23 +318,17 @@ def register(cls: Any) -> Any:
     return cls
 
 
-def _load(target: str) -> Any:
-    module, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module), attr)
-
-
 def load_entry_points() -> None:
     """Register the schemes of the entry-point group not registered yet (this package's own
     first: their codes are fixed, 0, 1, 2; from BUILTIN where its metadata is not installed)."""
-    from importlib.metadata import entry_points
-    found = {ep.name: ep for ep in entry_points(group=GROUP)}
+    found = entry_points(GROUP)
     for name, target in BUILTIN.items():
         if name not in _REGISTRY:
-            register(found[name].load() if name in found else _load(target))
+            register(load(found.get(name, target)))
         found.pop(name, None)
     for name in sorted(found):
         if name not in _REGISTRY:
-            register(found[name].load())
+            register(load(found[name]))
 
 
 def _ensure_loaded() -> None:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.rows import gravity3_rows
+from ..model.rows import gravity3_array
 from .trace import joint_cols
 
 JUMP_NM = 0.1  # N*m: a step a hand feels as a tap
@@ -31,10 +31,6 @@ MAX_CHATTER = 20      # ticks with a master torque jump over JUMP_NM, at most
 
 def _cols(trace: np.ndarray, prefix: str) -> np.ndarray:
     return trace[:, joint_cols(prefix)]
-
-
-def _gravity(k, q: np.ndarray) -> np.ndarray:
-    return np.asarray(gravity3_rows(tuple(k), q[:, 1].tolist(), q[:, 2].tolist()), dtype=float).reshape(-1, 3)
 
 
 def device_energy(trace: np.ndarray, k, jump_nm: float = JUMP_NM) -> dict:
@@ -47,8 +43,8 @@ def device_energy(trace: np.ndarray, k, jump_nm: float = JUMP_NM) -> dict:
     if len(trace) < 2:
         return {"energy_in_max_j": 0.0, "master_in_max_j": 0.0, "slave_in_max_j": 0.0,
                 "energy_final_j": 0.0, "chatter_ticks": 0}
-    pm = ((tau_h[:-1] - _gravity(k, qm[:-1])) * np.diff(qm, axis=0)).sum(axis=1)
-    ps = ((tau_s[:-1] - _gravity(k, qs[:-1])) * np.diff(qs, axis=0)).sum(axis=1)
+    pm = ((tau_h[:-1] - gravity3_array(tuple(k), qm[:-1])) * np.diff(qm, axis=0)).sum(axis=1)
+    ps = ((tau_s[:-1] - gravity3_array(tuple(k), qs[:-1])) * np.diff(qs, axis=0)).sum(axis=1)
     em, es = np.cumsum(pm), np.cumsum(ps)
     total = em + es
     jumps = (np.abs(np.diff(tau_h, axis=0)) > jump_nm).any(axis=1)

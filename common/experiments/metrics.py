@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..model.rows import gravity3_rows, tip_positions
+from ..model.rows import gravity3_array, tip_positions
 from .trace import COL, joint_cols
 from .energy_audit import device_energy
 
@@ -181,7 +181,7 @@ def scheme_metrics(trace: np.ndarray, k, back_delay_s: float, startup_s: float) 
     sel = c_then & after
     if sel.sum() > 10:
         # what the operator feels: tau_h beyond N̂(θm), the model's one definition, at the rows used
-        g = _rows(gravity3_rows(tuple(k), *qm[sel, 1:3].T.tolist()))
+        g = gravity3_array(tuple(k), qm[sel])
         e, f = env_then[sel], tau_h[sel] - g
         norm = float(np.sqrt((e ** 2).sum(axis=1).mean()))
         misfit = float(np.sqrt(((f - e) ** 2).sum(axis=1).mean()))

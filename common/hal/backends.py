@@ -13,16 +13,15 @@ new backend touches no central file.  The plug-in modules stay light: the device
 whatever binding it needs (libHD's, for openhaptics), is imported only when the backend is
 chosen.  This package's own backends are also known without its metadata installed (a
 source tree on PYTHONPATH), by the same names (``BUILTIN``), and found without reading the
-entry points at all: importing importlib.metadata and scanning every installed
-distribution costs a command some 25 ms, a few per cent of a virtual run's whole command,
-paid only when a name outside this package is asked for.
+entry points at all: scanning every installed distribution (``common.model.entry_points``)
+is paid only when a name outside this package is asked for.
 """
 
 from __future__ import annotations
 
-import importlib
 from typing import Any, Mapping
 
+from ..model.entry_points import entry_points, load
 from .device import Device, DeviceError, Vec3
 
 GROUP = "omni_teleop.devices"
@@ -89,8 +88,7 @@ def parse_hostport(text: str) -> tuple[str, int]:
 def registered() -> dict[str, str]:
     """Backend name -> ``module:attribute`` of its plug-in, from the entry points (nothing imported)."""
     if not _FOUND:
-        from importlib.metadata import entry_points
-        _FOUND.update({ep.name: ep.value for ep in entry_points(group=GROUP)})
+        _FOUND.update(entry_points(GROUP))
         _FOUND.update(BUILTIN)  # this package's names are its own
     return dict(_FOUND)
 
@@ -108,8 +106,7 @@ def backend(name: str) -> DeviceBackend:
         target = BUILTIN[name] if name in BUILTIN else registered()[name]
     except KeyError:
         raise DeviceError(f"unknown device backend {name!r}; known: {', '.join(names())}") from None
-    module_name, _, attr = target.partition(":")
-    return getattr(importlib.import_module(module_name), attr)
+    return load(target)
 
 
 def backend_class(name: str) -> type[Device]:

@@ -39,11 +39,24 @@ MODULES = ("common.model.dynamics", "common.model.rows", "common.hal.device", "c
 """The group mypyc compiles (setup.py reads it from here)."""
 
 
+LIBRARY = "omni_teleop_loop"
+"""The one shared library mypyc builds for the whole group, beside a small shim extension per
+module: a top-level module, ``omni_teleop_loop__mypyc.*.so`` beside the package ``common``,
+as mypyc places a group's library (a dotted name, inside the package, loses its headers in
+mypyc 2.5's multi-file mode).  One library, not one per module: with 22
+libraries the loop ran 10 % slower (its calls between modules through each library's
+table of exported functions, its working set spread over 22 copies of the runtime and
+data; callgrind: +18 % first-level cache misses), which one library of one C file per
+module (mypyc's ``multi_file``), each compiled only when it changed, keeps without the
+cost in build time (docs/performance.md, session 13)."""
+
+
 def library(module: str) -> str:
-    """The shared library mypyc builds for one module of the group (setup.py's group name):
-    ``common.core.side`` -> ``common.core._side`` (``common/core/_side__mypyc.*.so``)."""
-    package, _, name = module.rpartition(".")
-    return f"{package}._{name}"
+    """The shared library that holds ``module``'s compiled code (setup.py's group name)."""
+    if module not in MODULES:
+        raise KeyError(f"{module} is not in the compiled group")
+    return LIBRARY
+
 
 STATE: dict = {"mode": "source", "reason": "not built with mypyc"}
 """``mode``: ``compiled`` or ``source``; ``reason``: why source, for summaries and logs."""
