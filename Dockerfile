@@ -4,11 +4,13 @@
 # no C compiler, and without them the same code runs in Python, slower.
 FROM python:3.11 AS build
 WORKDIR /src
-COPY pyproject.toml setup.py README.md ./
-# the dependencies first, in a layer of their own: a change to the sources does not fetch them again
+COPY pyproject.toml ./
+# the dependencies first, in a layer of their own: a change to the sources (setup.py included)
+# does not fetch them again
 RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
         > /tmp/requirements.txt \
     && pip wheel --no-cache-dir --wheel-dir /wheels -r /tmp/requirements.txt
+COPY setup.py README.md ./
 COPY common ./common
 COPY master ./master
 COPY slave ./slave
