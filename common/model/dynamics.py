@@ -31,11 +31,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Final, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING, Final, Sequence
 
 from .impacts import hold_energy, impact, kinetic, potential, solve_sym3  # noqa: F401 (solve_sym3: here for users)
+
+# numpy is imported in PhantomOmni's methods, where it is used: every command imports this
+# module early, and numpy's 110 ms would come before the CLI starts its trace writer's process
+if TYPE_CHECKING:
+    import numpy as np
 
 HALF_PI: Final = 0.5 * math.pi
 
@@ -300,6 +303,7 @@ class PhantomOmni:
 
     @property
     def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np
         return np.array(self.limits.lower), np.array(self.limits.upper)
 
     def within_limits(self, q) -> bool:
@@ -307,19 +311,23 @@ class PhantomOmni:
         return self.limits.contains(q1, q2, q3)
 
     def inertia(self, q) -> np.ndarray:
+        import numpy as np
         m11, m12, m13, m22, m23, m33 = mass_matrix6(self.k, float(q[1]), float(q[2]))
         return np.array([[m11, m12, m13], [m12, m22, m23], [m13, m23, m33]])
 
     def coriolis(self, q, qd) -> np.ndarray:
+        import numpy as np
         c = coriolis_entries(self.k, float(q[1]), float(q[2]),
                              float(qd[0]), float(qd[1]), float(qd[2]), self.printed)
         return np.array(c).reshape(3, 3)
 
     def gravity(self, q) -> np.ndarray:
+        import numpy as np
         return np.array(gravity3(self.k, float(q[1]), float(q[2])))
 
     def forward_dynamics(self, q, qd, tau) -> np.ndarray:
         """q'' = M^-1 (tau - C q' - N), eq 12."""
+        import numpy as np
         q2, q3 = float(q[1]), float(q[2])
         h = bias_terms(self.k, q2, q3, float(qd[0]), float(qd[1]), float(qd[2]), self.printed)
         m = mass_matrix6(self.k, q2, q3)
@@ -327,15 +335,19 @@ class PhantomOmni:
 
     def inverse_dynamics(self, q, qd, qdd) -> np.ndarray:
         """tau = M q'' + C q' + N, eq 1."""
+        import numpy as np
         return self.inertia(q) @ np.asarray(qdd, float) + self.coriolis(q, qd) @ np.asarray(qd, float) + self.gravity(q)
 
     def forward_kinematics(self, q) -> np.ndarray:
+        import numpy as np
         return np.array(tip_position(float(q[0]), float(q[1]), float(q[2])))
 
     def jacobian(self, q) -> np.ndarray:
+        import numpy as np
         return np.array(tip_jacobian(float(q[0]), float(q[1]), float(q[2]))).reshape(3, 3)
 
     def kinetic_energy(self, q, qd) -> float:
+        import numpy as np
         qd = np.asarray(qd, float)
         return 0.5 * float(qd @ self.inertia(q) @ qd)
 
