@@ -18,7 +18,7 @@ COPY slave ./slave
 # link to them): a console script finds its defaults from any directory
 COPY config ./config
 RUN pip wheel --no-cache-dir --no-deps --wheel-dir /wheels . \
-    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_plant', 'model/_wire', 'model/_tracefmt', 'omni_teleop_loop__mypyc', 'model/_compiled.json', 'settings/config/master.yaml', 'settings/config/scenarios/paper.yaml')) else 'compiled kernels, loop modules or shipped configs missing from the wheel')"
+    && python -c "import sys, zipfile, glob; n = zipfile.ZipFile(glob.glob('/wheels/omni_teleop-*.whl')[0]).namelist(); sys.exit(0 if all(any(k in x for x in n) for k in ('model/_plant', 'model/_wire', 'model/_tracefmt', 'common/_loop__mypyc', 'model/_compiled.json', 'settings/config/master.yaml', 'settings/config/scenarios/paper.yaml')) else 'compiled kernels, loop modules or shipped configs missing from the wheel')"
 
 FROM python:3.11-slim
 WORKDIR /app

@@ -163,4 +163,3 @@ bench: $(STAMP)
 clean:
 	rm -rf $(VENV) out .pytest_cache build common/model/_compiled.json web/node_modules $(WEB_VENDOR) omni_teleop.egg-info
 	find common -name '*.so' -delete
-	rm -f omni_teleop_loop__mypyc*.so

@@ -70,6 +70,16 @@ def mypyc_extensions() -> list[Extension]:
     exts = mypycify(["--config-file=", "--ignore-missing-imports", "--follow-imports=silent",
                      f"--cache-dir={os.devnull}"] + paths,
                     opt_level="3", group_name=group.LIBRARY, multi_file=True)
+    # mypyc 2.5 writes a dotted group's own headers in the package's folder of the build
+    # directory (build/common/) but its modules' C files, which include them, at the top
+    # (build/): that folder on the include path, and its headers among the library's
+    # dependencies (a changed header recompiles every C file of the library)
+    package_dir = os.path.join("build", *group.LIBRARY.split(".")[:-1])
+    headers = sorted(str(h) for h in Path(package_dir).glob("__native*.h"))
+    for ext in exts:
+        if ext.name == group.LIBRARY + "__mypyc":
+            ext.include_dirs.append(package_dir)
+            ext.depends = sorted(set(ext.depends or []) | set(headers))
     for ext in exts:
         # the generated C compares a float with itself to test for NaN; no fused multiply-add,
         # as in the kernels (bit-for-bit the arithmetic of the interpreted source)

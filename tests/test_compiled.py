@@ -73,8 +73,6 @@ PROBE = ("import warnings, sys; warnings.simplefilter('always'); "  # any warnin
 def _copy_package(tmp_path: Path) -> Path:
     dst = tmp_path / "pkg"
     shutil.copytree(ROOT / "common", dst / "common", ignore=shutil.ignore_patterns("__pycache__"))
-    for lib in ROOT.glob(compiled.LIBRARY + "__mypyc*"):  # the group's library, beside the package
-        shutil.copy2(lib, dst / lib.name)
     return dst
 
 
@@ -139,7 +137,8 @@ def test_a_build_missing_an_extension_of_the_group_runs_the_source(tmp_path, mis
     # without one module's shim, that module and (all or none) the rest run from their source
     pkg = _copy_package(tmp_path)
     if missing == "library":
-        files = list(pkg.glob(compiled.LIBRARY + "__mypyc.*"))
+        *package, name = compiled.LIBRARY.split(".")
+        files = list(pkg.joinpath(*package).glob(name + "__mypyc.*"))
     else:
         files = list((pkg / "common" / "core").glob("delay.*.so"))
     assert files, f"the build has no {missing} to remove"

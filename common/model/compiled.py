@@ -39,11 +39,9 @@ MODULES = ("common.model.dynamics", "common.model.rows", "common.hal.device", "c
 """The group mypyc compiles (setup.py reads it from here)."""
 
 
-LIBRARY = "omni_teleop_loop"
-"""The one shared library mypyc builds for the whole group, beside a small shim extension per
-module: a top-level module, ``omni_teleop_loop__mypyc.*.so`` beside the package ``common``,
-as mypyc places a group's library (a dotted name, inside the package, loses its headers in
-mypyc 2.5's multi-file mode).  One library, not one per module: with 22
+LIBRARY = "common._loop"
+"""The one shared library mypyc builds for the whole group (``common/_loop__mypyc.*.so``),
+beside a small shim extension per module.  One library, not one per module: with 22
 libraries the loop ran 10 % slower (its calls between modules through each library's
 table of exported functions, its working set spread over 22 copies of the runtime and
 data; callgrind: +18 % first-level cache misses), which one library of one C file per
