@@ -9,7 +9,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: test test-fast test-thorough test-bench lint demo study compare compose bench clean web chromium
+.PHONY: all test test-fast test-thorough test-bench lint demo study compare compose bench clean web chromium
 
 # the browser master's page: three.js from the npm registry at the version web/package-lock.json
 # pins (npm ci checks its integrity hash), copied into the package's static directory; no CDN
@@ -29,8 +29,10 @@ chromium:
 	  { command -v apt-get >/dev/null 2>&1 && (apt-get update -q && apt-get install -y -q chromium) || \
 	    echo "make: no chromium and no apt-get: the browser tests will skip"; }
 
-# `make` alone: the build (the environment first if needed)
-.DEFAULT_GOAL := $(STAMP)
+# `make` alone: the build (the environment first if needed) and the browser page's three.js,
+# so that no later target (test-fast, demo) pays for npm
+.DEFAULT_GOAL := all
+all: $(STAMP) web
 ENV := $(VENV)/.environment
 # where a C compiler exists every extension must build (setup.py then stops at one that does
 # not, rather than leave its previous library in place)
@@ -104,7 +106,7 @@ test: $(STAMP) web chromium
 	[ $$rc -eq 0 ] && [ $$lrc -eq 0 ]
 
 test-fast: $(STAMP) web
-	$(PY) -m pytest -q -m unit
+	$(PY) -m pytest -q -m unit -n $(TEST_JOBS) --dist loadfile
 
 # the property tests and the slow tests' own draws with many examples (tests/conftest.py's thorough
 # profile: hypothesis, and conftest.examples for the tests that draw their own cases); CI runs it
