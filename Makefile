@@ -97,10 +97,11 @@ lint: $(STAMP)
 TEST_JOBS ?= 2
 # The static checks run beside the tests (the two workers leave a core idle a third of the
 # time: the daemons' tests wait in real time); their output is printed after the tests', and
-# either failing fails the target.
+# either failing fails the target.  TELEOP_PREBUILD_IMAGE: the compose test's container image
+# is built from the start, beside the tests (tests/container.py), not when that test comes.
 test: $(STAMP) web chromium
 	@$(MAKE) --no-print-directory lint > $(VENV)/lint.log 2>&1 & lint=$$!; \
-	$(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
+	TELEOP_PREBUILD_IMAGE=1 $(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
 	wait $$lint; lrc=$$?; echo "make test: static checks (make lint):"; cat $(VENV)/lint.log; \
 	[ $$lrc -eq 0 ] || echo "make test: the static checks failed"; \
 	[ $$rc -eq 0 ] && [ $$lrc -eq 0 ]

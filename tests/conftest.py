@@ -40,6 +40,26 @@ def examples(named: int) -> int:
     return min(named, max(DEFAULT_FLOOR, named // DEFAULT_SHARE))
 
 
+_PREBUILD = []
+
+
+def pytest_configure(config):
+    # make test's compose image, built beside the suite (tests/container.py); the controlling
+    # process only (an xdist worker has workerinput), before the workers start
+    if os.environ.get("TELEOP_PREBUILD_IMAGE") == "1" and not hasattr(config, "workerinput"):
+        from container import start_prebuild
+        proc = start_prebuild()
+        if proc is not None:
+            _PREBUILD.append(proc)
+
+
+def pytest_unconfigure(config):
+    for proc in _PREBUILD:  # (a suite cut short: the build is not left running)
+        if proc.poll() is None:
+            import signal
+            os.killpg(proc.pid, signal.SIGTERM)  # (its own session: the shell and the compose build)
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if not any(item.get_closest_marker(m) for m in ("integration", "slow", "bench")):

@@ -4,7 +4,6 @@ run for real on a container engine wherever one answers (skipped, with the reaso
 import json
 import os
 import re
-import shutil
 import subprocess
 import time
 import tomllib
@@ -14,6 +13,7 @@ import pytest
 import yaml
 
 from common.settings.cli import build_parser, load
+from container import compose_command, wait_for_prebuild
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
@@ -90,18 +90,7 @@ def test_dockerfile_copies_what_the_services_need():
     assert "pip install" in text and "STOPSIGNAL SIGTERM" in text
 
 
-def _compose() -> list[str] | None:
-    """The compose command of this machine, if a container engine answers."""
-    docker = shutil.which("docker")
-    if docker is None or subprocess.run([docker, "info"], capture_output=True).returncode != 0:
-        return None
-    if subprocess.run([docker, "compose", "version"], capture_output=True).returncode == 0:
-        return [docker, "compose"]
-    v1 = shutil.which("docker-compose")
-    return [v1] if v1 else None
-
-
-COMPOSE_CMD = _compose()
+COMPOSE_CMD = compose_command()
 
 
 def rt_budget() -> str:
@@ -133,8 +122,9 @@ def test_compose_runs_the_500_ms_experiment_to_figures(tmp_path):
     env = {**os.environ, "DELAY_MS": "500", "DURATION_S": "12", "OUT_DIR": str(out),
            "SCENARIO": "config/scenarios/free.yaml", "CPU_RT_RUNTIME": rt_budget()}
     base = COMPOSE_CMD + ["-f", str(ROOT / "docker-compose.yml"), "-p", project]
+    prebuilt = wait_for_prebuild()  # (make test's build of the image beside the suite: then all cached)
     build = subprocess.run(base + ["build"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    assert build.returncode == 0, prebuilt + "\n" + build.stdout[-3000:] + build.stderr[-3000:]
     up = subprocess.Popen(base + ["up", "--no-build"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT, text=True)
     health: dict[str, set] = {"master": set(), "slave": set()}
