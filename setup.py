@@ -123,7 +123,7 @@ class BuildExt(build_ext):
         file, than a header the extension depends on or than this setup.py (its flags), and
         those on every core; the others' objects are linked as they are.  distutils compiles
         every file of an extension once any changed (a one-line edit of one module compiled
-        all 40, about a minute here, against some 10 s for its own)."""
+        all 41, about a minute here, against some 10 s for its own)."""
         def compile(sources, output_dir=None, depends=None, **kwargs):
             objects = self.compiler.object_filenames(sources, strip_dir=0, output_dir=output_dir or "")
             inputs = [__file__, *(d for d in depends or () if os.path.exists(d))]

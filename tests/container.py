@@ -11,6 +11,7 @@ running in real time, instead of holding up the one worker that reaches the comp
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -42,8 +43,9 @@ def start_prebuild() -> subprocess.Popen | None:
     where = Path(tempfile.mkdtemp(prefix="teleop-image-"))
     done, log = where / "exit_code", where / "build.log"
     os.environ[PREBUILT] = str(done)
-    build = " ".join(f"'{c}'" for c in cmd + ["-f", str(ROOT / "docker-compose.yml"), "build", "master"])
-    return subprocess.Popen(["sh", "-c", f"{build} > '{log}' 2>&1; echo $? > '{done}.tmp' && mv '{done}.tmp' '{done}'"],
+    build = shlex.join(cmd + ["-f", str(ROOT / "docker-compose.yml"), "build", "master"])
+    log_, tmp, done_ = shlex.quote(str(log)), shlex.quote(f"{done}.tmp"), shlex.quote(str(done))
+    return subprocess.Popen(["sh", "-c", f"{build} > {log_} 2>&1; echo $? > {tmp} && mv {tmp} {done_}"],
                             cwd=ROOT, start_new_session=True, stdin=subprocess.DEVNULL)
 
 
