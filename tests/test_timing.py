@@ -19,10 +19,13 @@ from daemons import ROOT, free_udp_port, read_csv, start, summary
 @pytest.mark.integration
 def test_timer_expirations_fall_on_the_phase_grid(phase):
     period = 1 / 1600
+    armed = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
     timer = PeriodicTimer(period, phase)
     try:
         assert timer.first_ns % timer.period_ns == round(phase * timer.period_ns)
-        assert timer.first_ns > time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+        # the first expiry lies more than a period after the timer was armed (against the
+        # clock before arming, not after: a process preempted in between read a later clock)
+        assert timer.first_ns > armed + timer.period_ns
         lateness = []
         for _ in range(400):
             select.select([timer.fd], [], [], 1.0)
