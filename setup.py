@@ -146,8 +146,8 @@ class BuildExt(build_ext):
         if not MYPYC["extensions"]:
             return
         group = group_module()
-        modules = {m: d for m, d in MYPYC["digests"].items()
-                   if m not in self.failed and group.library(m) + "__mypyc" not in self.failed}
+        library_failed = group.LIBRARY + "__mypyc" in self.failed  # (then no module of the group is compiled)
+        modules = {m: d for m, d in MYPYC["digests"].items() if m not in self.failed and not library_failed}
         text = json.dumps({"compiler": "mypyc", "modules": modules}, indent=1) + "\n"
         MANIFEST.write_text(text)
         if not self.inplace:  # a wheel: the record goes with the built package too

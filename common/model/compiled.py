@@ -49,13 +49,6 @@ module (mypyc's ``multi_file``), each compiled only when it changed, keeps witho
 cost in build time (docs/performance.md, session 13)."""
 
 
-def library(module: str) -> str:
-    """The shared library that holds ``module``'s compiled code (setup.py's group name)."""
-    if module not in MODULES:
-        raise KeyError(f"{module} is not in the compiled group")
-    return LIBRARY
-
-
 STATE: dict = {"mode": "source", "reason": "not built with mypyc"}
 """``mode``: ``compiled`` or ``source``; ``reason``: why source, for summaries and logs."""
 
@@ -95,8 +88,8 @@ def _extension_beside(module: str) -> bool:
     return _extension_exists(source_path(module).with_suffix(""))
 
 
-def _library_built(module: str) -> bool:
-    lib = ROOT.joinpath(*library(module).split("."))
+def _library_built() -> bool:
+    lib = ROOT.joinpath(*LIBRARY.split("."))
     return _extension_exists(lib.with_name(lib.name + "__mypyc"))
 
 
@@ -112,7 +105,7 @@ def install() -> None:
     else:
         if built is None:
             reason = "compiled files with no record of their sources"
-        elif not all(_library_built(m) and _extension_beside(m) for m in MODULES):
+        elif not (_library_built() and all(_extension_beside(m) for m in MODULES)):
             reason = "the build is incomplete (an extension of the group did not compile)"
         else:
             changed = [m for m in MODULES if built.get(m) != digest(m)]
