@@ -21,14 +21,14 @@ def free_udp_port() -> int:
 
 
 def start(role: str, out: Path, mport: int, sport: int, *args: str, prefix: list[str] | None = None,
-          host_listen: str = "127.0.0.1", host_peer: str = "127.0.0.1") -> subprocess.Popen:
+          host_listen: str = "127.0.0.1", host_peer: str = "127.0.0.1", **popen) -> subprocess.Popen:
     listen, peer = (mport, sport) if role == "master" else (sport, mport)
     cmd = (prefix or []) + [sys.executable, "-m", role, "--listen", f"{host_listen}:{listen}",
                             "--peer", f"{host_peer}:{peer}", "--record", str(out / f"{role}.csv"),
                             "--summary-json", str(out / f"{role}.json"), *args]
     log = open(out / f"{role}.log", "w")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env, **popen)
 
 
 def wait(p: subprocess.Popen, timeout: float) -> int:

@@ -73,6 +73,8 @@ class Daemon:
         self._qos_fd: int | None = None
         self.qos_held = False
         self.rt_held = 0
+        self.rt_guard: ostune.RealtimeBudget | None = None  # while SCHED_FIFO under a cgroup's budget
+        self.rt_demoted: dict | None = None  # when and why the loop went back to ordinary scheduling
         self.kernel_drops: int | None = None
         self.exception: str | None = None
         self.exit_code = 0
@@ -178,10 +180,17 @@ class Daemon:
             self.exception = repr(exc)
             self.stop("loop_error")
             return
+        guard = self.rt_guard
+        if guard is not None and now >= guard.next_check and guard.observe(now, time.thread_time()):
+            self._leave_realtime(now, guard)
         if now >= self._next_status:
             self._status(now)
         if self.run_options.duration is not None and now - self.t_start >= self.run_options.duration:
             self.stop("duration")
+
+    def _leave_realtime(self, now: float, guard: ostune.RealtimeBudget) -> None:
+        self.rt_demoted = ostune.leave_realtime(guard, now - self.t_start, self.log)
+        self.rt_guard, self.rt_held = None, 0
 
     def _link_word(self) -> str:
         return "up" if self.side.link_ok else self.side.endpoint.link.value
@@ -276,12 +285,16 @@ class Daemon:
             raise StartError(str(exc)) from None
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, self.stop, "signal_" + signal.Signals(sig).name)
+        # Everything built so far (config, model, the simulated operator's script table:
+        # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
+        # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.
+        # (Before SCHED_FIFO: that collection is not charged to a real-time budget.)
+        gc.collect()
+        gc.freeze()
         net = self.net
         if net.pm_qos:
             self._qos_fd = ostune.hold_cpu_latency(self.log)
             self.qos_held = self._qos_fd is not None
-        if net.rt_priority:
-            self.rt_held = ostune.realtime_scheduling(net.rt_priority, self.log)
         if net.cpu is not None:
             ostune.pin_cpu(net.cpu, self.log)
         self.t_start = time.monotonic()
@@ -292,11 +305,6 @@ class Daemon:
                       self.name, *net.listen, *net.peer, self.cfg.rate_hz, net.delay_ms, net.timer, compiled.status())
         if stale := compiled.stale_warning():
             self.log.warning("%s", stale)
-        # Everything built so far (config, model, the simulated operator's script table:
-        # some 10^5 objects) lives as long as the process.  A full collection of the cyclic
-        # GC walks all of it: 15-17 ms measured, 25 missed ticks.  Frozen, it is never walked.
-        gc.collect()
-        gc.freeze()
         ticker = None
         if net.timer == "timerfd":
             from .timerfd import PeriodicTimer
@@ -304,6 +312,10 @@ class Daemon:
             loop.add_reader(self.timer.fd, self.on_timer)
         else:
             ticker = asyncio.ensure_future(self._sleep_loop())
+        # SCHED_FIFO last, for the loop alone: what the start costs is not charged to a real-time
+        # budget (common.runtime.ostune.RealtimeBudget), nor can it stall on one
+        if net.rt_priority:
+            self.rt_held, self.rt_guard = ostune.realtime_loop(net.rt_priority, self.log)
         try:
             await self.stop_event.wait()
         finally:

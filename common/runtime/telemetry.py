@@ -121,7 +121,7 @@ def daemon_summary(d, now: float) -> dict:
         "max_age_ms": None if net.max_age_s is None else round(net.max_age_s * 1000, 3),
         "socket_errors": d.socket_errors, "send_errors": d.send_errors,
         "socket_rcvbuf_bytes": d.rcvbuf, "rx_dropped_by_kernel": d.kernel_drops,
-        "cpu_latency_qos": d.qos_held, "rt_priority": d.rt_held,
+        "cpu_latency_qos": d.qos_held, "rt_priority": d.rt_held, "rt_demoted": d.rt_demoted,
         "listen": f"{net.listen[0]}:{net.listen[1]}", "peer": f"{net.peer[0]}:{net.peer[1]}",
         "pid": os.getpid(), "exception": d.exception, **d.side.summary(),
         "trace": d.recorder.summary() if d.recorder is not None else None,
@@ -155,6 +155,8 @@ class StatusWriter:
         self._thread.join(timeout)
 
     def _run(self) -> None:
+        from .ostune import ordinary_scheduling
+        ordinary_scheduling()  # (started after the loop took SCHED_FIFO: not on its real-time budget)
         while True:
             with self._cond:
                 while self._pending is None and not self._closing:
