@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 VERSION: Final = 3
@@ -57,30 +58,48 @@ class Message:
     data: bool = False
     """Data (STATE, ERRORS): its seq counts from 1."""
 
-    @property
+    # (derived once per message: a layout is constant, and every endpoint's start reads it)
+    @cached_property
     def fields(self) -> tuple[Field, ...]:
         """Header and payload, in their order on the wire; seq at least 1 in data."""
         head = tuple(Field(f.name, f.kind, f.count, 1 if self.data and f.name == "seq" else f.lo) for f in HEADER)
         return head + self.payload
 
-    @property
+    @cached_property
     def length(self) -> int:
         """Elements of its array."""
         return sum(f.count for f in self.fields)
 
-    @property
+    @cached_property
     def elements(self) -> tuple[Field, ...]:
         """One entry per element of the array (a field of count 3 three times)."""
         return tuple(f for f in self.fields for _ in range(f.count))
 
-    def at(self, name: str) -> int:
-        """Where the field's first element is in ``wire.decode``'s tuple (the array less its version)."""
+    @cached_property
+    def _places(self) -> dict[str, int]:
+        out: dict[str, int] = {}
         i = 0
         for f in self.fields:
-            if f.name == name:
-                return i - 1
+            out.setdefault(f.name, i - 1)
             i += f.count
-        raise KeyError(f"{self.name} has no field {name!r}")
+        return out
+
+    def at(self, name: str) -> int:
+        """Where the field's first element is in ``wire.decode``'s tuple (the array less its version)."""
+        try:
+            return self._places[name]
+        except KeyError:
+            raise KeyError(f"{self.name} has no field {name!r}") from None
+
+    @cached_property
+    def checked(self) -> tuple[tuple[int, Field], ...]:
+        """(place in the decoded tuple, field) of each checked element, in their order on the wire:
+        the order the checks run in, so the first refusal is that of the first implausible field."""
+        out: list[tuple[int, Field]] = []
+        for f in self.payload:
+            if f.check:
+                out += [(self.at(f.name) + j, f) for j in range(f.count)]
+        return tuple(out)
 
     @property
     def message_fields(self) -> tuple[str, ...]:
@@ -127,13 +146,9 @@ REASONS: Final = tuple(sorted({"implausible_" + f.reason for m in MESSAGES.value
 
 
 def checked(m: Message) -> tuple[tuple[int, Field], ...]:
-    """(place in the decoded tuple, field) of each checked element, in their order on the wire:
-    the order the checks run in, so the first refusal is that of the first implausible field."""
-    out = []
-    for f in m.payload:
-        if f.check:
-            out += [(m.at(f.name) + j, f) for j in range(f.count)]
-    return tuple(out)
+    """``m.checked``: (place in the decoded tuple, field) of each checked element, in their order
+    on the wire."""
+    return m.checked
 
 
 def table(messages: dict[int, Message] = MESSAGES) -> bytes:
