@@ -91,6 +91,12 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) -m mypy
 
+# pytest caches the test modules it rewrites (its assertion messages) in tests/__pycache__,
+# but only where bytecode may be written: where PYTHONDONTWRITEBYTECODE is set (as on this
+# project's machines) every worker rewrote all of them at every run (collection 7.9 s -> 3.9 s
+# here), so the test targets run without it
+PYTEST := env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest
+
 # everything but the benchmarks (test-bench), and the static checks; the test files on
 # TEST_JOBS workers (pytest-xdist), each file whole on one (its module fixtures once): most
 # of the suite is daemons running in real time, which two workers overlap (6.5 min -> 3.5 here)
@@ -101,22 +107,22 @@ TEST_JOBS ?= 2
 # is built from the start, beside the tests (tests/container.py), not when that test comes.
 test: $(STAMP) web chromium
 	@$(MAKE) --no-print-directory lint > $(VENV)/lint.log 2>&1 & lint=$$!; \
-	TELEOP_PREBUILD_IMAGE=1 $(PY) -m pytest -q -m "not bench" -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
+	TELEOP_PREBUILD_IMAGE=1 $(PYTEST) -q -m "not bench" -n $(TEST_JOBS) --dist loadfile; rc=$$?; \
 	wait $$lint; lrc=$$?; echo "make test: static checks (make lint):"; cat $(VENV)/lint.log; \
 	[ $$lrc -eq 0 ] || echo "make test: the static checks failed"; \
 	[ $$rc -eq 0 ] && [ $$lrc -eq 0 ]
 
 test-fast: $(STAMP) web
-	$(PY) -m pytest -q -m unit -n $(TEST_JOBS) --dist loadfile
+	$(PYTEST) -q -m unit -n $(TEST_JOBS) --dist loadfile
 
 # the property tests and the slow tests' own draws with many examples (tests/conftest.py's thorough
 # profile: hypothesis, and conftest.examples for the tests that draw their own cases); CI runs it
 test-thorough: $(STAMP)
-	TELEOP_HYPOTHESIS=thorough $(PY) -m pytest -q -m "unit or draws" -n $(TEST_JOBS)
+	TELEOP_HYPOTHESIS=thorough $(PYTEST) -q -m "unit or draws" -n $(TEST_JOBS)
 
 # the benchmark scripts run briefly (tests/test_bench.py): they work and write their JSON
 test-bench: $(STAMP)
-	$(PY) -m pytest -q -m bench
+	$(PYTEST) -q -m bench
 
 # make demo FOXGLOVE_PORT=8765: both sides live in Foxglove on ws://127.0.0.1:8765 (docs/recording.md)
 FOXGLOVE_PORT ?=
