@@ -216,3 +216,40 @@ def test_two_hosts_in_network_namespaces(tmp_path):
     finally:
         for ns in (a, b):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def test_after_the_peer_says_bye_the_wait_is_counted_from_its_last_datagram(tmp_path):
+    """The master goes on after the slave's run ends (its BYE): its warning says how long the
+    slave has been silent, not how long the master has run (a BYE clears the endpoint's time
+    of the last datagram; the daemon keeps its own)."""
+    mport, sport = free_udp_port(), free_udp_port()
+    s = start("slave", tmp_path, mport, sport, "--scenario", FREE, "--duration", "4")
+    m = start("master", tmp_path, mport, sport, "--scenario", FREE)  # no duration: stopped below
+    try:
+        assert wait(s, 60) == 0
+        log = tmp_path / "master.log"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            text = log.read_text()
+            after = text.split("peer said bye", 1)[1] if "peer said bye" in text else ""
+            if "waiting for the slave" in after:
+                break
+            time.sleep(0.1)
+        m.send_signal(signal.SIGINT)
+        assert wait(m, 30) == 0
+    finally:
+        for p in (s, m):
+            if p.poll() is None:
+                p.kill()
+    from datetime import datetime
+
+    def stamp(ln: str) -> float:
+        return datetime.strptime(ln[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+
+    bye = next(ln for ln in text.splitlines() if "peer said bye" in ln)
+    line = next(ln for ln in after.splitlines() if "waiting for the slave" in ln)
+    silent = int(line.split("no data from it for ")[1].split(" s")[0])
+    quiet = stamp(line) - stamp(bye)
+    # the warning comes at the first status line 3 s after the BYE (one a second) and counts
+    # from then; counted from the master's start, it came at once, with the slave's 4 s of run
+    assert quiet >= 2.9 and abs(silent - quiet) <= 1.1, (bye, line)

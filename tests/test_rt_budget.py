@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -94,18 +95,32 @@ def _make_group(runtime_us: int) -> Path | None:
     if top is None:
         return None
     parents = [top] + sorted(d for d in top.iterdir() if (d / "cpu.rt_runtime_us").is_file())
-    for parent in parents:
-        g = parent / f"teleop-test-{os.getpid()}"
-        try:
-            g.mkdir(exist_ok=True)
-            (g / "cpu.rt_runtime_us").write_text(f"{runtime_us}\n")
-            return g
-        except OSError:
+    for attempt in range(20):  # (a group just removed gives its budget back a moment later)
+        for parent in parents:
+            g = parent / f"teleop-test-{os.getpid()}"
             try:
-                g.rmdir()
+                g.mkdir(exist_ok=True)
+                (g / "cpu.rt_runtime_us").write_text(f"{runtime_us}\n")
+                return g
             except OSError:
-                pass
+                _remove_group(g, wait_s=0.0)
+        time.sleep(0.1)
     return None
+
+
+def _remove_group(g: Path, wait_s: float = 5.0) -> None:
+    """rmdir, once its last process (a daemon's trace writer, say) has left it."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            g.rmdir()
+            return
+        except FileNotFoundError:
+            return
+        except OSError:
+            if time.monotonic() >= deadline:
+                return
+            time.sleep(0.05)
 
 
 @pytest.mark.integration
@@ -142,10 +157,7 @@ def test_a_loop_over_its_real_time_budget_goes_on_at_ordinary_priority_and_never
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
-        try:
-            group.rmdir()
-        except OSError:
-            pass
+        _remove_group(group)
     header, rows = read_csv(out / "slave.csv")
     t = [r[header.index("t")] for r in rows]
     gaps = sorted((b - a for a, b in zip(t, t[1:])), reverse=True)[:3]

@@ -88,6 +88,9 @@ class Endpoint:
         self._peer_t = -math.inf  # the newest t_send heard from the bound peer session (its host's clock)
         self.peer_seq = 0
         self.last_rx: float | None = None
+        # the last valid datagram of the bound peer, data or BYE (last_rx, which the link's
+        # timeout reads, is cleared by a BYE): how long the peer has been silent
+        self.last_heard: float | None = None
         self.link = Link.WAITING
         self.counters = Counters()
         self.hello_interval = float(hello_interval_s)
@@ -197,6 +200,7 @@ class Endpoint:
                 return [self._reject("unbound")]
             self._transition("bye")
             self.last_rx = None
+            self.last_heard = now
             self.counters.rx_accepted += 1
             return [PeerBye(session)]
         scheme: int = d[_S_SCHEME if mtype == STATE else _E_SCHEME]
@@ -232,7 +236,7 @@ class Endpoint:
             if verdict is not None:
                 events.append(Rejected(verdict))
                 return events
-        self.last_rx = now
+        self.last_rx = self.last_heard = now
         if not from_peer:
             self.peer_addr = addr
         if t_send > self._peer_t:

@@ -217,7 +217,7 @@ class Daemon:
                                    self.delay_line.sent, self._link_word())
         self._next_status = now + 1.0
         ep = self.side.endpoint
-        quiet_since = ep.last_rx if ep.last_rx is not None else self.t_start
+        quiet_since = ep.last_heard if ep.last_heard is not None else self.t_start
         if not self.side.link_ok and now - quiet_since >= 3.0 and now >= self._next_wait_warning:
             # a peer that never answers (or went away) is said at WARNING, at a slow rate
             heard = "nothing valid" if ep.counters.rx_accepted == 0 else "no data"
