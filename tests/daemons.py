@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+import msgpack
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -111,13 +114,16 @@ class Relay:
         # when each datagram was forwarded (time.monotonic, the daemons' clock): a test can
         # tell a silence of the relay (this process descheduled) from one of a daemon
         self.forwarded: dict[str, list[float]] = {"m2s": [], "s2m": []}
+        # and how old each was then (its t_send, the sender's CLOCK_MONOTONIC: one host): a relay
+        # that falls behind forwards without a silence, but late
+        self.ages: dict[str, list[float]] = {"m2s": [], "s2m": []}
         self.threads = [threading.Thread(target=self._run, args=(self.a, self.b, sport, "m2s"), daemon=True),
                         threading.Thread(target=self._run, args=(self.b, self.a, mport, "s2m"), daemon=True)]
         for t in self.threads:
             t.start()
 
     def _run(self, rx: socket.socket, tx: socket.socket, port: int, direction: str) -> None:
-        stamps = self.forwarded[direction]
+        stamps, ages = self.forwarded[direction], self.ages[direction]
         while not self.stopped:
             try:
                 data = rx.recvfrom(4096)[0]
@@ -127,7 +133,9 @@ class Relay:
             if out is not None:
                 try:
                     tx.sendto(out, ("127.0.0.1", port))
-                    stamps.append(time.monotonic())
+                    now = time.monotonic()
+                    stamps.append(now)
+                    ages.append(now - _t_send(out))
                 except OSError:
                     pass
 
@@ -137,6 +145,18 @@ class Relay:
             t.join(timeout=2)
         self.a.close()
         self.b.close()
+
+
+def _t_send(data: bytes) -> float:
+    """The datagram's t_send (docs/protocol.md: the array's sixth element), -inf where it is not
+    a readable datagram (corrupted on purpose)."""
+    try:
+        u = msgpack.Unpacker()
+        u.feed(data)  # (the CRC or MAC after the array is left unread)
+        t = u.unpack()[5]
+        return float(t)
+    except Exception:
+        return -math.inf
 
 
 def start_pair_through(relay: Relay, out: Path, *args: str, master_args=(), slave_args=()):

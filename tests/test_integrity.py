@@ -56,6 +56,7 @@ def _run_through(tmp_path, tap, seconds="6", scenario=FREE):
     finally:
         relay.close()
     (tmp_path / "relay_m2s.txt").write_text("\n".join(map(repr, relay.forwarded["m2s"])))
+    (tmp_path / "relay_m2s_age.txt").write_text("\n".join(map(repr, relay.ages["m2s"])))
     return summary(tmp_path, "master"), summary(tmp_path, "slave")
 
 
@@ -74,18 +75,24 @@ def _link_downs_without_a_stall(out) -> list[str]:
     test does: the master (both daemons log a slow tick, both traces show the gap: seen once
     in some thirty runs of this file), the slave (what waited in its socket is then too old),
     or the relay in the test's own process (seen once, in CI, with neither daemon's ticks
-    showing a gap).  A link down with none of the three silent for 15 ms in the 50 ms before
-    it, the slave's ticks, the master's ticks and the datagrams the relay forwarded to the
-    slave, is what a test here is about."""
+    showing a gap), or the relay behind without a silence: forwarding steadily, but datagrams
+    already 50 ms old, which the slave refuses too_old (seen once, in a clean-clone CI run on a
+    slow day, 222 of them in a second).  A link down with none of the three silent for 15 ms
+    in the 50 ms before it (the slave's ticks, the master's ticks and the datagrams the relay
+    forwarded to the slave), and nothing the relay forwarded then already 15 ms old, is what a
+    test here is about."""
     t_m = column(out / "master.csv", "t")
     t_s, link = column(out / "slave.csv", "t"), column(out / "slave.csv", "link_ok")
     relayed = [float(x) for x in (out / "relay_m2s.txt").read_text().split()]
+    ages = [float(x) for x in (out / "relay_m2s_age.txt").read_text().split()]
     last_up = max(i for i, k in enumerate(link) if k == 1.0)  # after it: the master's BYE, the end
     downs = [t_s[i] for i in range(1, last_up) if link[i - 1] == 1.0 and link[i] == 0.0]
     unexplained = []
     for d in downs:
         silences = {"master": _longest_silence(t_m, d), "slave": _longest_silence(t_s, d),
-                    "relay": _longest_silence(relayed, d)}
+                    "relay": _longest_silence(relayed, d),
+                    # the relay behind: what it forwarded then was already this old
+                    "relay lag": max((a for t, a in zip(relayed, ages) if d - 0.05 < t < d), default=0.0)}
         if max(silences.values()) < STALL:
             unexplained.append(f"link down at t={d:.4f}, longest silences before it (ms): "
                                + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in silences.items()))
