@@ -14,6 +14,8 @@ from pathlib import Path
 
 import msgpack
 
+from common.core.datagram import HEADER
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -135,7 +137,7 @@ class Relay:
                     tx.sendto(out, ("127.0.0.1", port))
                     now = time.monotonic()
                     stamps.append(now)
-                    ages.append(now - _t_send(out))
+                    ages.append(now - _t_send(data))  # (the sender's datagram: a tap may corrupt its copy)
                 except OSError:
                     pass
 
@@ -147,16 +149,17 @@ class Relay:
         self.b.close()
 
 
+_T_SEND = [f.name for f in HEADER].index("t_send")  # its place in the array (common.core.datagram)
+
+
 def _t_send(data: bytes) -> float:
-    """The datagram's t_send (docs/protocol.md: the array's sixth element), -inf where it is not
-    a readable datagram (corrupted on purpose)."""
+    """The datagram's t_send, NaN where it is not a readable datagram."""
     try:
         u = msgpack.Unpacker()
         u.feed(data)  # (the CRC or MAC after the array is left unread)
-        t = u.unpack()[5]
-        return float(t)
+        return float(u.unpack()[_T_SEND])
     except Exception:
-        return -math.inf
+        return math.nan
 
 
 def start_pair_through(relay: Relay, out: Path, *args: str, master_args=(), slave_args=()):

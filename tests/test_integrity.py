@@ -7,6 +7,7 @@ a rewriting relay re-checksums.  One real run shows it on real sockets and clock
 properties themselves, exact and one fault at a time, are tests/test_faults_virtual.py's.
 """
 
+import math
 import random
 import subprocess
 import sys
@@ -92,7 +93,8 @@ def _link_downs_without_a_stall(out) -> list[str]:
         silences = {"master": _longest_silence(t_m, d), "slave": _longest_silence(t_s, d),
                     "relay": _longest_silence(relayed, d),
                     # the relay behind: what it forwarded then was already this old
-                    "relay lag": max((a for t, a in zip(relayed, ages) if d - 0.05 < t < d), default=0.0)}
+                    "relay lag": max((a for t, a in zip(relayed, ages) if d - 0.05 < t < d and math.isfinite(a)),
+                                     default=0.0)}
         if max(silences.values()) < STALL:
             unexplained.append(f"link down at t={d:.4f}, longest silences before it (ms): "
                                + ", ".join(f"{k} {v * 1e3:.1f}" for k, v in silences.items()))

@@ -295,7 +295,7 @@ def test_each_declared_bound_refuses_its_field_with_its_reason_in_both_decoders(
         base = [wire.VERSION, decl.code, 5, 0, 1, 0.5, 1 if decl is datagram.ERRORS else 0]
         base += [0 if f.kind == datagram.INT else 0.01 for f in decl.payload for _ in range(f.count)]
         assert wire.decode_reference(plain(tuple(base[1:])), BOUNDS)[0] == decl.code  # believable as it is
-        for i, f in datagram.checked(decl):
+        for i, f in decl.checked:
             fields = list(base)
             hi = next(r[3] for r in BOUNDS._checks[decl.code] if r[0] == i)
             fields[i + 1] = (63 if f.check == "scheme" else 4) if f.kind == datagram.INT else hi + 1.0

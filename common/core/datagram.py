@@ -145,12 +145,6 @@ REASONS: Final = tuple(sorted({"implausible_" + f.reason for m in MESSAGES.value
 """The plausibility refusals, as the compiled decoder's table numbers them (from 1)."""
 
 
-def checked(m: Message) -> tuple[tuple[int, Field], ...]:
-    """``m.checked``: (place in the decoded tuple, field) of each checked element, in their order
-    on the wire."""
-    return m.checked
-
-
 def table(messages: dict[int, Message] = MESSAGES) -> bytes:
     """The layout for the compiled decoder: a header of [version, header length, number of
     types], then per type [code, length, data] and one [kind, lo, reason] per element (reason

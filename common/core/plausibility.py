@@ -58,7 +58,7 @@ class Bounds:
         packed = []
         for code, msg in datagram.MESSAGES.items():
             rows = []
-            for at, f in datagram.checked(msg):
+            for at, f in msg.checked:
                 j = at - msg.at(f.name)  # which element of the field
                 allowed = sets[f.check] if f.kind == datagram.INT else None
                 lo_hi = (0.0, 0.0) if allowed is not None else ranges[f.check][j]

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..settings.scenario import MAX_DELAY_MS
 from .histogram import Histogram
+from .ostune import ordinary_scheduling
 
 
 def write_json_atomic(path: str | Path, data: dict) -> None:
@@ -155,7 +156,6 @@ class StatusWriter:
         self._thread.join(timeout)
 
     def _run(self) -> None:
-        from .ostune import ordinary_scheduling
         ordinary_scheduling()  # (started after the loop took SCHED_FIFO: not on its real-time budget)
         while True:
             with self._cond:
